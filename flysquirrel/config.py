@@ -1,0 +1,249 @@
+"""Typed, frozen configs: one per stage, every field with its unit and source.
+
+Conventions (SPEC §1), stated once for the whole package:
+- SI units and radians inside; degrees only in config fields named ``*_deg`` and at I/O edges.
+- World frame NED-style: x = direction of travel, y right, z down; altitude h = -z.
+- Body frame FRD: x forward, y right, z down. Pitch positive = nose up, so a_x = -g tan(theta)
+  in equilibrium flight: -40 deg accelerates, +70 deg decelerates.
+- Quaternions scalar-first (w, x, y, z), body -> world, unit norm.
+- Every simulation tensor has a leading env dimension N, also for one vehicle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+from flysquirrel.errors import ConfigError
+
+
+def _positive(name: str, value: float) -> None:
+    if not (value > 0 and math.isfinite(value)):
+        raise ConfigError(f"{name} must be a positive finite number, got {value!r}; set a value > 0")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Rigid body, motors and arms (paper Table I; SPEC §2 for what the paper omits)."""
+
+    mass_kg: float = 0.635
+    """Total mass with wings, kg (paper Table I)."""
+    wing_mass_kg: float = 0.046
+    """Mass of both silicone membranes, kg (paper Table I)."""
+    inertia_kg_m2: tuple[float, float, float] = (0.005328198, 0.008677313, 0.013775190)
+    """Principal moments (Ixx, Iyy, Izz) about the body FRD axes, kg m^2 (paper Table I)."""
+    arm_roll_front_m: float = 0.18
+    """d_fr: lateral distance of the front motors from the CoG, m (SPEC §2, fits the envelope)."""
+    arm_roll_rear_m: float = 0.18
+    """d_br: lateral distance of the rear motors, m (SPEC §2)."""
+    arm_pitch_front_m: float = 0.145
+    """d_fp: longitudinal distance of the front motors ahead of the CoG, m (SPEC §2)."""
+    arm_pitch_rear_m: float = 0.145
+    """d_bp: longitudinal distance of the rear motors behind the CoG, m (SPEC §2)."""
+    torque_per_thrust_m: float = 0.016
+    """ct1 = ct2: rotor drag torque per unit thrust, m (PX4/Gazebo momentConstant)."""
+    rotor_inertia_kg_m2: float = 5e-6
+    """J_R: inertia of one rotor with its propeller, kg m^2 (estimate; gyroscopic term is small)."""
+    rotor_speed_max_rad_s: float = 3600.0
+    """Rotor speed at maximum thrust, rad/s (3000 KV on 4S, loaded; sets Omega = w_max sqrt(F/F_max))."""
+    thrust_max_n: float = 4.0
+    """Maximum thrust of one motor, N (calibrated, `flysquirrel calibrate`; SPEC §8)."""
+    thrust_min_ratio: float = 0.05
+    """Minimum thrust of one motor as a fraction of the maximum (ESCs keep spinning; SPEC §2)."""
+    motor_tau_s: float = 0.06
+    """First-order lag time constant of thrust, s (calibrated; SPEC §2, §8)."""
+    body_drag_cda_m2: float = 0.01
+    """C_d A of the fuselage, m^2, so the folded drone is not drag-free (calibrated; SPEC §4)."""
+    wing_cog_shift_m: float = 0.0276
+    """Rearward shift of the membranes' own CoG when fully open, m (paper). The vehicle CoG moves
+    by wing_mass/mass times this."""
+    gravity_m_s2: float = 9.81
+    """Gravitational acceleration, m/s^2."""
+
+    def __post_init__(self) -> None:
+        _positive("vehicle.mass_kg", self.mass_kg)
+        for axis, value in zip("xyz", self.inertia_kg_m2, strict=True):
+            _positive(f"vehicle.inertia_kg_m2[{axis}]", value)
+        for name in ("arm_roll_front_m", "arm_roll_rear_m", "arm_pitch_front_m", "arm_pitch_rear_m",
+                     "thrust_max_n", "motor_tau_s", "rotor_speed_max_rad_s", "gravity_m_s2"):
+            _positive(f"vehicle.{name}", getattr(self, name))
+        if not 0 <= self.thrust_min_ratio < 1:
+            raise ConfigError(f"vehicle.thrust_min_ratio must be in [0, 1), got {self.thrust_min_ratio}")
+        if not 0 <= self.wing_mass_kg < self.mass_kg:
+            raise ConfigError("vehicle.wing_mass_kg must be in [0, mass_kg); lower it or raise mass_kg")
+        if self.body_drag_cda_m2 < 0:
+            raise ConfigError(f"vehicle.body_drag_cda_m2 must be >= 0, got {self.body_drag_cda_m2}")
+
+    @property
+    def thrust_min_n(self) -> float:
+        return self.thrust_min_ratio * self.thrust_max_n
+
+    @property
+    def weight_n(self) -> float:
+        return self.mass_kg * self.gravity_m_s2
+
+
+@dataclass(frozen=True)
+class ServoConfig:
+    """Two MG92B servos driving both wings together (SPEC §2)."""
+
+    rate_limit_deg_s: float = 600.0
+    """Maximum servo speed, deg/s (MG92B ~0.1 s per 60 deg)."""
+    delay_s: float = 0.02
+    """Command delay, s: one 50 Hz PWM period. Rounded to whole control steps."""
+
+    def __post_init__(self) -> None:
+        _positive("servo.rate_limit_deg_s", self.rate_limit_deg_s)
+        if self.delay_s < 0:
+            raise ConfigError(f"servo.delay_s must be >= 0, got {self.delay_s}")
+
+    @property
+    def rate_limit_rad_s(self) -> float:
+        return math.radians(self.rate_limit_deg_s)
+
+
+@dataclass(frozen=True)
+class WingGeometry:
+    """Link lengths and fixed points of one wing's 6-bar chain and membrane (SPEC §3).
+
+    The paper gives no dimensions; this is our design inside the 393.5 x 460.38 mm envelope.
+    `flysquirrel wing` draws it. Filled in by `sim/wing.py`'s design.
+    """
+
+    servo_folded_deg: float = 0.0
+    """Servo angle theta_0 at action 0 (folded), deg."""
+    servo_open_deg: float = 90.0
+    """Servo angle theta_0 at action 1 (open), deg."""
+
+    def __post_init__(self) -> None:
+        if not self.servo_open_deg > self.servo_folded_deg:
+            raise ConfigError("wing.servo_open_deg must exceed wing.servo_folded_deg; swap or widen them")
+
+    @property
+    def servo_range_rad(self) -> float:
+        return math.radians(self.servo_open_deg - self.servo_folded_deg)
+
+
+@dataclass(frozen=True)
+class AeroConfig:
+    """Flat-plate wing aerodynamics (paper Eq. 4-5; Roberts, Cory, Tedrake 2009; SPEC §4)."""
+
+    air_density_kg_m3: float = 1.23
+    """rho, kg/m^3 (paper)."""
+    area_factor: float = 1.0
+    """Effective-area factor on the membrane area; flat-plate theory over-predicts this membrane's
+    force (arXiv 2504.09609). Calibrated (`flysquirrel calibrate`)."""
+    coef_scale_range: tuple[float, float] = (0.5, 1.5)
+    """Per-episode scale k_L, k_D ~ U(lo, hi) on C_L and C_D (paper: 'randomization')."""
+
+    def __post_init__(self) -> None:
+        _positive("aero.air_density_kg_m3", self.air_density_kg_m3)
+        if self.area_factor < 0:
+            raise ConfigError(f"aero.area_factor must be >= 0, got {self.area_factor}")
+        lo, hi = self.coef_scale_range
+        if not 0 <= lo <= hi:
+            raise ConfigError(f"aero.coef_scale_range must satisfy 0 <= lo <= hi, got {self.coef_scale_range}")
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """Integral backstepping attitude control (Bouabdallah & Siegwart 2007; paper Eq. 7; SPEC §5)."""
+
+    roll_gains: tuple[float, float, float] = (20.0, 20.0, 5.0)
+    """(c1, c2, lambda) for roll, 1/s, 1/s, 1/s^2."""
+    pitch_gains: tuple[float, float, float] = (20.0, 20.0, 5.0)
+    """(c1, c2, lambda) for pitch."""
+    yaw_gains: tuple[float, float, float] = (8.0, 8.0, 1.0)
+    """(c1, c2, lambda) for yaw."""
+    integral_limit_rad_s: float = 0.5
+    """Anti-windup clamp on chi = integral of the angle error, rad s."""
+
+    def __post_init__(self) -> None:
+        for name in ("roll_gains", "pitch_gains", "yaw_gains"):
+            gains = getattr(self, name)
+            if len(gains) != 3 or any(not (g > 0) for g in gains):
+                raise ConfigError(f"control.{name} must be three positive numbers (c1, c2, lambda), got {gains}")
+        if self.integral_limit_rad_s < 0:
+            raise ConfigError("control.integral_limit_rad_s must be >= 0")
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """Four-phase cubic-Bezier force reference (paper §IV-A; SPEC §6)."""
+
+    duration_s: float = 2.0
+    """T: total time of phases 1-4, s (paper: 2.0, 2.3, 2.6)."""
+    accel_pitch_deg: float = -40.0
+    """Pitch at state A (peak acceleration), deg (paper)."""
+    decel_pitch_deg: float = 70.0
+    """Pitch at state C (peak deceleration), deg (paper)."""
+    accel_rise_fraction: float = 0.2
+    """T1 / (T1 + T2): share of the acceleration time spent ramping up to A (SPEC §6: 1:4)."""
+    decel_rise_fraction: float = 0.2
+    """T3 / (T3 + T4): share of the deceleration time ramping up to C (paper: 1:4)."""
+    rest_s: float = 0.5
+    """Rest after D with zero force, s (paper)."""
+
+    def __post_init__(self) -> None:
+        if not (self.duration_s > 0 and math.isfinite(self.duration_s)):
+            raise ConfigError(f"trajectory duration must be > 0 s, got {self.duration_s}; use e.g. --duration 2.3")
+        if not -89 < self.accel_pitch_deg < 0:
+            raise ConfigError(f"trajectory.accel_pitch_deg must be in (-89, 0), got {self.accel_pitch_deg}")
+        if not 0 < self.decel_pitch_deg < 89:
+            raise ConfigError(f"trajectory.decel_pitch_deg must be in (0, 89), got {self.decel_pitch_deg}")
+        for name in ("accel_rise_fraction", "decel_rise_fraction"):
+            if not 0 < getattr(self, name) < 1:
+                raise ConfigError(f"trajectory.{name} must be in (0, 1), got {getattr(self, name)}")
+        if self.rest_s < 0:
+            raise ConfigError(f"trajectory.rest_s must be >= 0, got {self.rest_s}")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Time stepping and numerics."""
+
+    control_hz: float = 240.0
+    """Control (and policy) rate, Hz (paper: 240 Hz, as the motion capture)."""
+    substeps: int = 2
+    """Physics steps per control step."""
+    integrator: str = "euler"
+    """'euler' (semi-implicit, as MuJoCo's) or 'rk4'."""
+    dtype: str = "float32"
+    """'float32' or 'float64'."""
+    device: str = "cpu"
+    """torch device, e.g. 'cpu' or 'cuda'."""
+
+    def __post_init__(self) -> None:
+        _positive("sim.control_hz", self.control_hz)
+        if self.substeps < 1:
+            raise ConfigError(f"sim.substeps must be >= 1, got {self.substeps}")
+        if self.integrator not in ("euler", "rk4"):
+            raise ConfigError(f"sim.integrator must be 'euler' or 'rk4', got {self.integrator!r}")
+        if self.dtype not in ("float32", "float64"):
+            raise ConfigError(f"sim.dtype must be 'float32' or 'float64', got {self.dtype!r}")
+
+    @property
+    def control_dt_s(self) -> float:
+        return 1.0 / self.control_hz
+
+    @property
+    def physics_dt_s(self) -> float:
+        return 1.0 / (self.control_hz * self.substeps)
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """Everything the simulator needs: vehicle, servo, wing, aero, control, numerics."""
+
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    servo: ServoConfig = field(default_factory=ServoConfig)
+    wing: WingGeometry = field(default_factory=WingGeometry)
+    aero: AeroConfig = field(default_factory=AeroConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+
+
+def to_dict(cfg: object) -> dict:
+    """A config as plain JSON-able data (dumped into every run folder)."""
+    return dataclasses.asdict(cfg)  # type: ignore[arg-type]
