@@ -103,9 +103,7 @@ def gravity_in_body(q: Tensor) -> Tensor:
     """Unit gravity direction (world +z, NED) in the body frame, (..., 4) -> (..., 3)."""
     w, x, y, z = q.unbind(-1)
     # third row of R^T = third column of R ... R^T e_z
-    return torch.stack(
-        (2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)), dim=-1
-    )
+    return torch.stack((2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)), dim=-1)
 
 
 def quat_canonical(q: Tensor) -> Tensor:

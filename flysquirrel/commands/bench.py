@@ -1,0 +1,75 @@
+"""`flysquirrel bench sim`: throughput and memory of the full 240 Hz step, measured, not asserted.
+
+Each configuration runs in its own subprocess so that its peak memory (max RSS) is its own and one
+configuration's compiled kernels or allocations cannot help or hurt another. Speeds are only
+comparable as ratios within one run: the machine is shared.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import dataclass
+from typing import Literal
+
+import tyro
+
+from flysquirrel.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class BenchArgs:
+    """Benchmarks. `sim`: env-steps/s of controller + mixer + motors + servos + aero + dynamics."""
+
+    target: tyro.conf.Positional[Literal["sim"]] = "sim"
+    """What to measure."""
+    num_envs: tuple[int, ...] = (1, 256, 4096)
+    """Batch sizes N."""
+    substeps: tuple[int, ...] = (1, 2)
+    """Physics substeps per control step (1 for the target; 2 is the default)."""
+    modes: tuple[Literal["eager", "compiled"], ...] = ("eager", "compiled")
+    """Eager torch and/or torch.compile (inductor) of the step."""
+    seconds: float = 3.0
+    """Measuring time per configuration, s (after warm-up)."""
+    threads: int = 1
+    """torch intra-op threads."""
+    device: str = "cpu"
+    """torch device."""
+    json: bool = False
+    """Print {"results": [...]} as JSON."""
+
+
+def run(args: BenchArgs) -> int:
+    if args.threads < 1 or args.seconds <= 0:
+        raise ConfigError("--threads must be >= 1 and --seconds > 0")
+    results = []
+    for mode in args.modes:
+        for substeps in args.substeps:
+            for n in args.num_envs:
+                cmd = [
+                    sys.executable,
+                    "-m",
+                    "flysquirrel.bench_sim",
+                    str(n),
+                    str(substeps),
+                    mode,
+                    str(args.seconds),
+                    str(args.threads),
+                    args.device,
+                ]
+                proc = subprocess.run(cmd, capture_output=True, text=True)
+                if proc.returncode != 0:
+                    print(proc.stderr, file=sys.stderr)
+                    raise RuntimeError(f"benchmark worker failed for N={n}, substeps={substeps}, {mode}")
+                row = json.loads(proc.stdout.strip().splitlines()[-1])
+                results.append(row)
+                if not args.json:
+                    print(
+                        f"{mode:9s} N={n:5d} substeps={substeps}: {row['env_steps_per_s']:>12,.0f} env-steps/s "
+                        f"({row['step_us']:8.1f} us/step), peak RSS {row['peak_mem_mb']:.0f} MB",
+                        flush=True,
+                    )
+    if args.json:
+        print(json.dumps({"results": results}, indent=2))
+    return 0

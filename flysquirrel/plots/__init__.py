@@ -1,0 +1,1 @@
+"""Figures, drawn from results and logs only (no simulation in here)."""

@@ -1,0 +1,63 @@
+"""Flat-plate wing aerodynamics and body drag (paper Eq. 4-5; Roberts, Cory, Tedrake 2009; SPEC §4).
+
+The paper writes C_L, C_D with the pitch as angle of attack, which holds only in level flight. We use
+the general angle of attack between the air-relative velocity v of the plate and its plane:
+
+    n = upward plate normal = -z_b (FRD),   sin(alpha) = -v_hat . n        (= pitch in level flight)
+    C_L = 2 sin(alpha) cos(alpha),          C_D = 2 sin^2(alpha)           (Eq. 4)
+    F_L = 1/2 rho C_L A |v|^2 l_hat,        l_hat = normalize(n - (n . v_hat) v_hat)
+    F_D = 1/2 rho C_D A |v|^2 (-v_hat)                                     (Eq. 5)
+
+With s = |v| sin(alpha) = -(v . n) the two terms need no division by cos(alpha):
+    F_L = rho A s (|v| n - s v_hat),   F_D = -rho A s^2 v_hat,
+and their sum is the single normal force F = -rho A |v| (v . n) n (tested as an identity).
+Per-episode randomization scales the lift and drag terms separately: F = k_L F_L + k_D F_D.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+_SPEED_EPS_M_S = 1e-6
+
+
+def flat_plate_coefficients(alpha_rad: Tensor) -> tuple[Tensor, Tensor]:
+    """C_L = 2 sin a cos a, C_D = 2 sin^2 a (Eq. 4)."""
+    s, c = torch.sin(alpha_rad), torch.cos(alpha_rad)
+    return 2.0 * s * c, 2.0 * s * s
+
+
+def flat_plate_force(
+    vel_air_b: Tensor,
+    area_m2: Tensor,
+    *,
+    air_density_kg_m3: float,
+    lift_scale: Tensor | float = 1.0,
+    drag_scale: Tensor | float = 1.0,
+) -> tuple[Tensor, Tensor]:
+    """Lift and drag on a flat plate whose upward normal is -z_b.
+
+    vel_air_b: (N, 3) velocity of the plate relative to the air, body frame, m/s.
+    area_m2: (N,) plate area. lift_scale, drag_scale: (N,) per-episode k_L, k_D.
+    Returns (lift_b, drag_b), each (N, 3) N, body frame.
+    """
+    speed = torch.linalg.vector_norm(vel_air_b, dim=-1).clamp_min(_SPEED_EPS_M_S)  # (N,)
+    v_hat = vel_air_b / speed.unsqueeze(-1)
+    s = vel_air_b[:, 2]  # -(v . n) with n = -e_z: |v| sin(alpha), m/s
+    rho_a = air_density_kg_m3 * area_m2  # (N,) kg/m
+    normal_b = torch.zeros_like(vel_air_b)
+    normal_b[:, 2] = -1.0
+    lift_b = (rho_a * s).unsqueeze(-1) * (speed.unsqueeze(-1) * normal_b - s.unsqueeze(-1) * v_hat)
+    drag_b = -(rho_a * s * s).unsqueeze(-1) * v_hat
+    return lift_b * _col(lift_scale), drag_b * _col(drag_scale)
+
+
+def body_drag_force(vel_air_b: Tensor, *, cda_m2: float, air_density_kg_m3: float) -> Tensor:
+    """Fuselage drag -1/2 rho CdA |v| v, (N, 3) -> (N, 3) N, body frame (SPEC §4)."""
+    speed = torch.linalg.vector_norm(vel_air_b, dim=-1, keepdim=True)
+    return (-0.5 * air_density_kg_m3 * cda_m2) * speed * vel_air_b
+
+
+def _col(x: Tensor | float) -> Tensor | float:
+    return x.unsqueeze(-1) if isinstance(x, Tensor) else x

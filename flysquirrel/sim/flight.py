@@ -1,0 +1,147 @@
+"""The closed loop of one 240 Hz control period: reference -> backstepping -> mixer -> physics.
+
+`FlightModel` bundles what never changes during a run (parameters and reference tables, built once);
+`flight_step` is the pure batched step every other stage (env, `fly`, calibration, evaluation) calls.
+Each env flies one of the model's reference durations (`dur_idx`), at its own step counter.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from flysquirrel.config import FlightConfig, TrajectoryConfig
+from flysquirrel.sim.control import ControllerState, ControlParams, control_step
+from flysquirrel.sim.dynamics import DynamicsParams, VehicleState, physics_step, rotor_momentum_sum
+from flysquirrel.sim.trajectory import ReferenceTimes, reference_table
+
+
+@dataclass(frozen=True)
+class FlightModel:
+    """Parameters and reference tables, (D, K) for D durations padded to the longest K steps."""
+
+    dyn: DynamicsParams
+    ctrl: ControlParams
+    durations_s: tuple[float, ...]
+    times: tuple[ReferenceTimes, ...]
+    pitch_ref: Tensor  # (D, K) rad
+    pitch_rate_ref: Tensor  # (D, K) rad/s
+    pitch_acc_ref: Tensor  # (D, K) rad/s^2
+    force_ref: Tensor  # (D, K) F_x,ref / (m g), dimensionless
+    num_steps: Tensor  # (D,) long, control steps of the episode (phases 1-4 and the rest)
+    step_b: Tensor  # (D,) long, index of the first step at or after t_B (end of acceleration)
+    dt_s: float
+
+    @staticmethod
+    def build(
+        cfg: FlightConfig,
+        durations_s: Sequence[float],
+        *,
+        trajectory: TrajectoryConfig | None = None,
+        device=None,
+        dtype=torch.float32,
+    ) -> FlightModel:
+        base = trajectory or TrajectoryConfig()
+        weight_n = cfg.vehicle.weight_n
+        dt = cfg.sim.control_dt_s
+        tables = [
+            reference_table(
+                TrajectoryConfig(**{**base.__dict__, "duration_s": float(d)}),
+                weight_n=weight_n,
+                dt_s=dt,
+                device=device,
+                dtype=dtype,
+            )
+            for d in durations_s
+        ]
+        k_max = max(t.num_steps for t in tables) + 1  # +1: the lookup at the final state stays in range
+
+        def pad(rows: list[Tensor]) -> Tensor:
+            out = torch.zeros(len(rows), k_max, device=device, dtype=dtype)  # rest: zero force, level
+            for i, r in enumerate(rows):
+                out[i, : r.shape[0]] = r
+            return out
+
+        return FlightModel(
+            dyn=DynamicsParams.from_config(cfg, device=device, dtype=dtype),
+            ctrl=ControlParams.from_config(cfg.vehicle, cfg.control, device=device, dtype=dtype),
+            durations_s=tuple(float(d) for d in durations_s),
+            times=tuple(t.times for t in tables),
+            pitch_ref=pad([t.pitch for t in tables]),
+            pitch_rate_ref=pad([t.pitch_rate for t in tables]),
+            pitch_acc_ref=pad([t.pitch_acc for t in tables]),
+            force_ref=pad([t.force_x_n / weight_n for t in tables]),
+            num_steps=torch.tensor([t.num_steps for t in tables], device=device),
+            step_b=torch.tensor([t.step_b for t in tables], device=device),
+            dt_s=dt,
+        )
+
+
+@dataclass
+class FlightState:
+    """Vehicle and controller state plus each env's position in its reference."""
+
+    vehicle: VehicleState
+    ctrl: ControllerState
+    step: Tensor  # (N,) long, control steps since the start of the episode
+    dur_idx: Tensor  # (N,) long, which reference duration this env flies
+
+    @staticmethod
+    def initial(model: FlightModel, dur_idx: Tensor) -> FlightState:
+        n = dur_idx.shape[0]
+        dtype, device = model.pitch_ref.dtype, model.pitch_ref.device
+        return FlightState(
+            vehicle=VehicleState.hover(n, model.dyn, device=device, dtype=dtype),
+            ctrl=ControllerState.zeros(n, device=device, dtype=dtype),
+            step=torch.zeros(n, dtype=torch.long, device=device),
+            dur_idx=dur_idx.to(device),
+        )
+
+
+def reference_at(model: FlightModel, step: Tensor, dur_idx: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """(pitch, pitch_rate, pitch_acc, force/(m g)) of each env's reference at its step, (N,) each."""
+    k = step.clamp(max=model.pitch_ref.shape[1] - 1)
+    return (
+        model.pitch_ref[dur_idx, k],
+        model.pitch_rate_ref[dur_idx, k],
+        model.pitch_acc_ref[dur_idx, k],
+        model.force_ref[dur_idx, k],
+    )
+
+
+def flight_step(
+    fs: FlightState, wing_cmd: Tensor, coef_scale: Tensor, wind_w: Tensor, *, model: FlightModel
+) -> tuple[FlightState, Tensor, Tensor]:
+    """One control period. wing_cmd (N,) in [0, 1]; coef_scale (N, 2) = (k_L, k_D); wind_w (N, 3) m/s.
+
+    1. reference at the current step (roll and yaw references are zero),
+    2. integral backstepping + collective thrust + mixer with clipping (the saturation),
+    3. physics: servo, then substeps of motor lag and rigid body.
+    Returns the new state, the motor commands (N, 4) N and whether a motor was clipped (N,) bool.
+    """
+    pitch, pitch_rate, pitch_acc, _ = reference_at(model, fs.step, fs.dur_idx)
+    zero = torch.zeros_like(pitch)
+    ref_att = torch.stack((zero, pitch, zero), dim=-1)
+    ref_rate = torch.stack((zero, pitch_rate, zero), dim=-1)
+    ref_acc = torch.stack((zero, pitch_acc, zero), dim=-1)
+    v = fs.vehicle
+    thrust_cmd, ctrl, diag = control_step(
+        v.quat_wb,
+        v.ang_vel_b,
+        ref_att,
+        ref_rate,
+        ref_acc,
+        fs.ctrl,
+        rotor_momentum_sum(v.thrust_n, params=model.dyn),
+        params=model.ctrl,
+        dt=model.dt_s,
+    )
+    vehicle = physics_step(v, thrust_cmd, wing_cmd, coef_scale, wind_w, params=model.dyn)
+    return (
+        FlightState(vehicle=vehicle, ctrl=ctrl, step=fs.step + 1, dur_idx=fs.dur_idx),
+        thrust_cmd,
+        diag["saturated"],
+    )
