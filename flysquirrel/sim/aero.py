@@ -9,7 +9,7 @@ the general angle of attack between the air-relative velocity v of the plate and
     F_D = 1/2 rho C_D A |v|^2 (-v_hat)                                     (Eq. 5)
 
 With s = |v| sin(alpha) = -(v . n) the two terms need no division by cos(alpha):
-    F_L = rho A s (|v| n - s v_hat),   F_D = -rho A s^2 v_hat,
+    F_L = rho A s (|v| n + s v_hat),   F_D = -rho A s^2 v_hat,
 and their sum is the single normal force F = -rho A |v| (v . n) n (tested as an identity).
 Per-episode randomization scales the lift and drag terms separately: F = k_L F_L + k_D F_D.
 """
@@ -48,7 +48,7 @@ def flat_plate_force(
     rho_a = air_density_kg_m3 * area_m2  # (N,) kg/m
     normal_b = torch.zeros_like(vel_air_b)
     normal_b[:, 2] = -1.0
-    lift_b = (rho_a * s).unsqueeze(-1) * (speed.unsqueeze(-1) * normal_b - s.unsqueeze(-1) * v_hat)
+    lift_b = (rho_a * s).unsqueeze(-1) * (speed.unsqueeze(-1) * normal_b + s.unsqueeze(-1) * v_hat)
     drag_b = -(rho_a * s * s).unsqueeze(-1) * v_hat
     return lift_b * _col(lift_scale), drag_b * _col(drag_scale)
 

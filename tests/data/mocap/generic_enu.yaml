@@ -1,0 +1,9 @@
+# Column map for generic_enu.csv (schema: flysquirrel.learn.mocap_generic)
+time: t
+position: [px, py, pz]
+quaternion: [qx, qy, qz, qw]
+quaternion_order: xyzw
+units: mm
+up_axis: z
+body: drone
+frame_rate_hz: 240
