@@ -1,35 +1,56 @@
-"""One entry point, `flysquirrel`; subcommands are the pipeline stages (tyro)."""
+"""One entry point, `flysquirrel`; subcommands are the pipeline stages (tyro).
+
+Each stage lives in `flysquirrel/commands/<stage>.py` as a frozen dataclass of arguments (its
+docstrings are the --help text) and a runner; runners import their heavy modules themselves so
+that `--help` stays fast. A `UserError` (bad config, flag or file) prints one line, exit code 2.
+"""
 
 from __future__ import annotations
 
 import sys
-from typing import Annotated
+from typing import Annotated, Union
 
 import tyro
 
-from flysquirrel.commands import bench, calibrate, fly, wing
+from flysquirrel.commands import bench, calibrate, demos, demos_import, fly, reproduce, wing
 from flysquirrel.errors import UserError
 
-# name -> (args dataclass, runner); each runner imports its heavy modules itself.
-COMMANDS = {
-    "wing": (wing.WingArgs, wing.run),
-    "fly": (fly.FlyArgs, fly.run),
-    "calibrate": (calibrate.CalibrateArgs, calibrate.run),
-    "bench": (bench.BenchArgs, bench.run),
-}
+# (command path, args dataclass, runner); a two-word path is a nested subcommand.
+COMMANDS = [
+    (("wing",), wing.WingArgs, wing.run),
+    (("fly",), fly.FlyArgs, fly.run),
+    (("calibrate",), calibrate.CalibrateArgs, calibrate.run),
+    (("bench",), bench.BenchArgs, bench.run),
+    (("demos", "generate"), demos.GenerateArgs, demos.run_generate),
+    (("demos", "import"), demos_import.ImportArgs, demos_import.run),
+    (("demos", "augment"), demos.AugmentArgs, demos.run_augment),
+    (("demos", "show"), demos.ShowArgs, demos.run_show),
+    (("reproduce",), reproduce.ReproduceArgs, reproduce.run),
+]
+
+
+def _tree() -> dict:
+    """{name: args type} with nested groups as a Union of annotated subcommands."""
+    groups: dict[str, list] = {}
+    tree: dict = {}
+    for path, args_type, _ in COMMANDS:
+        if len(path) == 1:
+            tree[path[0]] = args_type
+        else:
+            groups.setdefault(path[0], []).append(Annotated[args_type, tyro.conf.subcommand(path[1])])
+    for name, members in groups.items():
+        tree[name] = Union[tuple(members)] if len(members) > 1 else members[0]  # noqa: UP007
+    return tree
 
 
 def main(argv: list[str] | None = None) -> int:
-    specs = {
-        name: Annotated[args_type, tyro.conf.subcommand(name)] for name, (args_type, _) in COMMANDS.items()
-    }
     args = tyro.extras.subcommand_cli_from_dict(
-        {name: spec for name, spec in specs.items()},
+        _tree(),
         args=argv,
         prog="flysquirrel",
         description="Flying-squirrel drone with foldable wings (Kang, Lee, Han, IROS 2023), in simulation.",
     )
-    runner = next(run for args_type, run in COMMANDS.values() if isinstance(args, args_type))
+    runner = next(run for _, args_type, run in COMMANDS if type(args) is args_type)
     try:
         return int(runner(args) or 0)
     except UserError as exc:

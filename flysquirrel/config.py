@@ -47,14 +47,15 @@ class VehicleConfig:
     """J_R: inertia of one rotor with its propeller, kg m^2 (estimate; gyroscopic term is small)."""
     rotor_speed_max_rad_s: float = 3600.0
     """Rotor speed at maximum thrust, rad/s (3000 KV on 4S, loaded; sets Omega = w_max sqrt(F/F_max))."""
-    thrust_max_n: float = 4.0
-    """Maximum thrust of one motor, N (calibrated, `flysquirrel calibrate`; SPEC §8)."""
+    thrust_max_n: float = 3.305
+    """Maximum thrust of one motor, N (calibrated to Table III by `flysquirrel calibrate`; SPEC §8)."""
     thrust_min_ratio: float = 0.05
     """Minimum thrust of one motor as a fraction of the maximum (ESCs keep spinning; SPEC §2)."""
-    motor_tau_s: float = 0.06
-    """First-order lag time constant of thrust, s (calibrated; SPEC §2, §8)."""
-    body_drag_cda_m2: float = 0.01
-    """C_d A of the fuselage, m^2, so the folded drone is not drag-free (calibrated; SPEC §4)."""
+    motor_tau_s: float = 0.03204
+    """First-order lag time constant of thrust, s (calibrated by `flysquirrel calibrate`; SPEC §2, §8)."""
+    body_drag_cda_m2: float = 1.53e-05
+    """C_d A of the fuselage, m^2 (calibrated by `flysquirrel calibrate`: the fit drives it from the
+    SPEC's 0.01 to ~0; the folded membranes' flat-plate drag remains, see docs/calibration.md)."""
     wing_cog_shift_m: float = 0.0276
     """Rearward shift of the membranes' own CoG when fully open, m (paper). The vehicle CoG moves
     by wing_mass/mass times this."""
@@ -105,24 +106,121 @@ class ServoConfig:
 
 @dataclass(frozen=True)
 class WingGeometry:
-    """Link lengths and fixed points of one wing's 6-bar chain and membrane (SPEC §3).
+    """Link lengths and fixed points of the LEFT wing's chain and membrane (SPEC §3); the right wing mirrors it.
 
-    The paper gives no dimensions; this is our design inside the 393.5 x 460.38 mm envelope.
-    `flysquirrel wing` draws it. Filled in by `sim/wing.py`'s design.
+    The paper gives no dimensions; this is our design inside the 393.5 x 460.38 mm envelope (construction
+    and point numbering {1}..{12}: `sim/wing.py`; drawing: `flysquirrel wing`). Points are (x, outboard)
+    in the wing frame W: x = x_b forward, outboard = -y_b for the left wing; origin at the folded CoG.
+    Angles in W turn from x towards outboard. Values tuned so that both wings' area grows monotonically
+    from ~240 cm^2 to ~700 cm^2 and the membrane centroid moves back ~27.6 mm (paper's CoG shift).
     """
 
-    servo_folded_deg: float = 0.0
-    """Servo angle theta_0 at action 0 (folded), deg."""
-    servo_open_deg: float = 90.0
-    """Servo angle theta_0 at action 1 (open), deg."""
+    servo_folded_deg: float = 33.74
+    """Servo angle theta_0 at action 0 (folded), deg: the 4-bar crank angle from its ground link."""
+    servo_open_deg: float = 153.76
+    """Servo angle theta_0 at action 1 (open), deg (MG92B: 180 deg travel)."""
+    front_motor_m: tuple[float, float] = (0.145, 0.18)
+    """Front-left motor (x, outboard), m: the front arm runs from the origin to it (VehicleConfig d_fp, d_fr)."""
+    rear_motor_m: tuple[float, float] = (-0.145, 0.18)
+    """Rear-left motor (x, outboard), m: the rear arm (VehicleConfig -d_bp, d_br)."""
+    envelope_m: tuple[float, float] = (0.3935, 0.46038)
+    """Vehicle envelope L (x) x W (y), m, centred on the origin: every point must stay inside (paper Table I)."""
+    servo_shaft_m: tuple[float, float] = (0.0462, 0.0898)
+    """{11} Servo shaft (x, outboard), m: beside the front arm, on the membrane side (our design)."""
+    ground_link_deg: float = -165.83
+    """Direction of the 4-bar ground link, servo shaft {11} -> rocker pivot {12}, deg in W (our design)."""
+    r1_m: float = 0.1893
+    """4-bar ground link r1 (servo shaft to rocker pivot), m (our design)."""
+    r2_m: float = 0.0189
+    """4-bar crank r2 (servo horn arm 1), m (our design)."""
+    r3_m: float = 0.1899
+    """4-bar coupler r3, m (our design)."""
+    r4_m: float = 0.0241
+    """4-bar rocker r4, m (our design)."""
+    fourbar_sigma: int = -1
+    """4-bar assembly mode sigma (+1 or -1) in theta_B = 2 atan2(-Q + sigma sqrt(.), S - P) (SPEC §3)."""
+    front_crank_m: float = 0.0444
+    """Servo horn arm 2 (front RRRP crank l_a, shaft {11} -> pin {3}), m (our design)."""
+    front_crank_offset_deg: float = 52.8
+    """Angle of horn arm 2 ahead of the crank r2, deg in W (fixed on the horn; our design)."""
+    front_rod_m: float = 0.0638
+    """Front rod l_c, pin {3} -> front slider {4}, m (our design)."""
+    front_slider_sigma: int = 1
+    """Front slider assembly mode sigma_s (+1: slider outboard of the pin) (SPEC §3)."""
+    rear_crank_m: float = 0.0687
+    """Rocker output arm (rear RRRP crank l_a, pivot {12} -> pin {8}), m (our design)."""
+    rear_crank_offset_deg: float = 111.12
+    """Angle of the rocker output arm from the rocker r4, deg in W (fixed on the rocker; our design)."""
+    rear_rod_m: float = 0.0383
+    """Rear rod l_c, pin {8} -> rear slider {7}, m (our design)."""
+    rear_slider_sigma: int = 1
+    """Rear slider assembly mode sigma_s (+1: slider outboard of the pin) (SPEC §3)."""
+    front_finger_m: tuple[float, float] = (-0.0045, 0.0308)
+    """Rigid finger on the front slider {4} to the membrane corner {5}, (dx, d_outboard), m (our design)."""
+    rear_finger_m: tuple[float, float] = (0.0583, 0.0713)
+    """Rigid finger on the rear slider {7} to the membrane corner {6}, (dx, d_outboard), m (our design)."""
+    front_root_m: float = 0.0504
+    """{1} Membrane root clamp on the front arm, distance from the origin along the arm, m (our design)."""
+    front_hem_m: float = 0.067
+    """{2} Hem anchor on the front arm, distance from the origin along the arm, m (> front_root_m)."""
+    tail_clamp_m: tuple[float, float] = (-0.1199, 0.035)
+    """{9} Tail clamp on the body's side (x, outboard), m (our design)."""
+    side_clamp_m: tuple[float, float] = (0.0037, 0.035)
+    """{10} Side clamp on the body's side (x, outboard), m (our design)."""
+    membrane_z_m: float = 0.0
+    """Membrane plane z_b, m: in the arm plane, through the folded CoG (our assumption)."""
 
     def __post_init__(self) -> None:
         if not self.servo_open_deg > self.servo_folded_deg:
             raise ConfigError("wing.servo_open_deg must exceed wing.servo_folded_deg; swap or widen them")
+        for name in ("r1_m", "r2_m", "r3_m", "r4_m", "front_crank_m", "front_rod_m", "rear_crank_m", "rear_rod_m"):
+            _positive(f"wing.{name}", getattr(self, name))
+        for name in ("fourbar_sigma", "front_slider_sigma", "rear_slider_sigma"):
+            if getattr(self, name) not in (-1, 1):
+                raise ConfigError(f"wing.{name} must be +1 or -1 (assembly mode), got {getattr(self, name)!r}")
+        if not 0 < self.front_root_m < self.front_hem_m:
+            raise ConfigError("wing needs 0 < front_root_m < front_hem_m (clamps {1}, {2} along the front arm)")
 
     @property
     def servo_range_rad(self) -> float:
         return math.radians(self.servo_open_deg - self.servo_folded_deg)
+
+    @property
+    def front_axis_rad(self) -> float:
+        """Direction of the front arm (origin -> motor) in W, rad."""
+        return math.atan2(self.front_motor_m[1], self.front_motor_m[0])
+
+    @property
+    def rear_axis_rad(self) -> float:
+        """Direction of the rear arm in W, rad."""
+        return math.atan2(self.rear_motor_m[1], self.rear_motor_m[0])
+
+    @property
+    def front_arm_m(self) -> float:
+        return math.hypot(*self.front_motor_m)
+
+    @property
+    def rear_arm_m(self) -> float:
+        return math.hypot(*self.rear_motor_m)
+
+    @property
+    def rocker_pivot_m(self) -> tuple[float, float]:
+        """{12} Rocker pivot = servo shaft + r1 along the ground link, (x, outboard), m."""
+        psi = math.radians(self.ground_link_deg)
+        return (self.servo_shaft_m[0] + self.r1_m * math.cos(psi), self.servo_shaft_m[1] + self.r1_m * math.sin(psi))
+
+    @property
+    def front_offset_m(self) -> float:
+        """RRRP offset e of the front arm from the servo shaft, m (signed, along the arm's left normal)."""
+        a = self.front_axis_rad
+        return -(-math.sin(a) * self.servo_shaft_m[0] + math.cos(a) * self.servo_shaft_m[1])
+
+    @property
+    def rear_offset_m(self) -> float:
+        """RRRP offset e of the rear arm from the rocker pivot, m (signed, along the arm's left normal)."""
+        a = self.rear_axis_rad
+        x, y = self.rocker_pivot_m
+        return -(-math.sin(a) * x + math.cos(a) * y)
 
 
 @dataclass(frozen=True)
@@ -131,9 +229,9 @@ class AeroConfig:
 
     air_density_kg_m3: float = 1.23
     """rho, kg/m^3 (paper)."""
-    area_factor: float = 1.0
+    area_factor: float = 0.09927
     """Effective-area factor on the membrane area; flat-plate theory over-predicts this membrane's
-    force (arXiv 2504.09609). Calibrated (`flysquirrel calibrate`)."""
+    force (arXiv 2504.09609). Calibrated by `flysquirrel calibrate`."""
     coef_scale_range: tuple[float, float] = (0.5, 1.5)
     """Per-episode scale k_L, k_D ~ U(lo, hi) on C_L and C_D (paper: 'randomization')."""
 

@@ -253,3 +253,36 @@ def _where_state(mask: Tensor, new, old):
     return type(new)(
         **{k: _where_state(mask, getattr(new, k), getattr(old, k)) for k in new.__dataclass_fields__}
     )
+
+
+class FlySquirrelEnv(gym.Env):
+    """One drone as a plain `gymnasium.Env` (numpy in and out), over a one-env `FlySquirrelVecEnv`.
+
+    For tools that expect the single-env API (and `gymnasium.utils.env_checker.check_env`);
+    training uses the batched env directly.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, cfg: EnvConfig = EnvConfig(num_envs=1), flight: FlightConfig = FlightConfig(),
+                 *, seed: int = 0) -> None:
+        if cfg.num_envs != 1:
+            cfg = EnvConfig(**{**cfg.__dict__, "num_envs": 1})
+        self.vec = FlySquirrelVecEnv(cfg, flight, seed=seed)
+        self.observation_space = self.vec.single_observation_space
+        self.action_space = self.vec.single_action_space
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        obs, info = self.vec.reset(seed=seed, options=options)
+        return obs[0].cpu().numpy().astype(np.float32), info
+
+    def step(self, action):
+        obs, reward, term, trunc, info = self.vec.step(torch.as_tensor(np.asarray(action, dtype=np.float32)))
+        if "final_obs" in info:
+            obs = info["final_obs"]  # the single-env API returns the terminal observation itself
+        terms = {k: float(v[0]) for k, v in info["reward_terms"].items()}
+        out_info = {"reward_terms": terms}
+        if "episode" in info:
+            out_info["episode"] = {k: float(v[0]) for k, v in info["episode"].items()}
+        return (obs[0].cpu().numpy().astype(np.float32), float(reward[0]), bool(term[0]), bool(trunc[0]), out_info)

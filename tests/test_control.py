@@ -24,7 +24,7 @@ from flysquirrel.sim.control import (
 from flysquirrel.sim.rotation import euler_from_quat, quat_from_euler, quat_integrate
 from flysquirrel.sim.trajectory import reference_table, reference_times
 
-VEHICLE = VehicleConfig()
+VEHICLE = VehicleConfig(thrust_max_n=4.0)  # the hand examples below use 4 N motors (0.2 N minimum)
 WEIGHT = 0.635 * 9.81  # 6.22935 N
 
 

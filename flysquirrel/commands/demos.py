@@ -1,0 +1,162 @@
+"""`flysquirrel demos generate | augment | show`: the demonstration dataset (paper §III-B; SPEC §7).
+
+generate: synthetic pilot flights in the simulator -> what motion capture records (Motive CSV + the
+          drone's action log, out/mocap/) -> `demos import` (out/flights/) -> augmentation (out/demos.h5),
+          plus out/manifest.json (flight -> duration, pilot, lift/drag draw) and out/summary.json.
+augment:  the same augmentation for a user's import folder (real recordings), with their durations.
+show:     the demonstrators' actions against the reference phases (Fig. 7's human curves).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Literal
+
+from flysquirrel.errors import ConfigError, DataError
+
+BODY = "flysquirrel"
+"""Rigid-body name of the synthetic Motive exports."""
+
+
+@dataclass(frozen=True)
+class GenerateArgs:
+    """Fly the synthetic pilot, record it as motion capture, import and augment: out/demos.h5."""
+
+    out: Path
+    """Output folder: mocap/, flights/, demos.h5, manifest.json, summary.json."""
+    seed: int = 0
+    """Seeds the pilots' draws, the lift/drag randomization and the augmentation noise."""
+    copies: int = 100
+    """Noisy copies per flight (paper: 100; 9 flights give 909 trajectories)."""
+    diff: Literal["central", "forward"] = "central"
+    """Numerical differentiation of the velocities (central: half the noise of forward)."""
+    lowpass_hz: float | None = None
+    """Butterworth low-pass cut-off before differentiating, Hz; None: no filter (the paper's recipe)."""
+    force: bool = False
+    """Replace existing outputs in out."""
+    durations: tuple[float, ...] = (2.0, 2.3, 2.6)
+    """Reference durations T, s (paper: 2.0, 2.3, 2.6)."""
+    flights_per_duration: int = 3
+    """Flights per duration (paper: 3)."""
+    crop_after_b: tuple[float, ...] = (2.6,)
+    """Durations recorded only after the acceleration phase, t >= t_B (paper: 2.6 s, a small room)."""
+
+
+@dataclass(frozen=True)
+class AugmentArgs:
+    """Augment imported recordings (a `demos import` folder) into the HDF5 demo file."""
+
+    flights: Path
+    """The `flysquirrel demos import` output folder (flights.json + flight_XX.npz)."""
+    durations: tuple[float, ...]
+    """Reference duration T of each imported flight, s, in flights.json order (times: since its start)."""
+    out: Path
+    """The HDF5 file to write, e.g. demos.h5."""
+    copies: int = 100
+    """Noisy copies per flight (paper: 100)."""
+    seed: int = 0
+    """Seed of the noise."""
+    diff: Literal["central", "forward"] = "central"
+    """Numerical differentiation of the velocities."""
+    lowpass_hz: float | None = None
+    """Butterworth low-pass cut-off before differentiating, Hz; None: no filter."""
+    force: bool = False
+    """Replace an existing out file."""
+
+
+@dataclass(frozen=True)
+class ShowArgs:
+    """Plot the demonstrators' wing actions (copy 0 of each flight) against the reference phases A-D."""
+
+    data: Path
+    """The demo file (demos.h5)."""
+    out: Path = Path("demos.png")
+    """The figure (PNG)."""
+
+
+def _refuse(paths: list[Path], force: bool) -> None:
+    for p in paths:
+        if p.exists() and not force and not (p.is_dir() and not any(p.iterdir())):
+            raise DataError(f"{p}: already exists; choose another --out or pass --force to replace it")
+
+
+def _print_summary(summary: dict) -> None:
+    noise = summary["noise_std"]
+    print(f"wrote {summary['num_trajectories']} trajectories ({summary['num_flights']} flights) to "
+          f"{summary['path']}, differentiation {summary['diff']}")
+    print("measured noise std (copies - copy 0): "
+          f"pos {noise['pos_m'] * 1e3:.3f} mm, attitude {noise['att_rad']:.5f} rad, "
+          f"vel_w {noise['vel_w']:.3f} m/s, vel_b {noise['vel_b']:.3f} m/s, "
+          f"ang_vel_b {noise['ang_vel_b']:.3f} rad/s, gravity_b {noise['gravity_b']:.4f}")
+
+
+def run_generate(args: GenerateArgs) -> int:
+    """pilot -> mocap CSVs -> import -> augment, in one go; prints the summary."""
+    from flysquirrel.commands.demos_import import import_flights
+    from flysquirrel.io import write_json
+    from flysquirrel.learn.augment import AugmentConfig, augment_folder
+    from flysquirrel.learn.pilot import PilotConfig, fly_pilots, write_mocap
+
+    cfg = AugmentConfig(copies=args.copies, diff=args.diff, lowpass_hz=args.lowpass_hz, seed=args.seed)
+    if not args.durations:
+        raise ConfigError("durations is empty; pass e.g. --durations 2.0 2.3 2.6")
+    out = Path(args.out)
+    mocap_dir, flights_dir, h5 = out / "mocap", out / "flights", out / "demos.h5"
+    _refuse([mocap_dir, flights_dir, h5], args.force)  # before an expensive run, not after it
+    pilot_cfg = PilotConfig(seed=args.seed)
+    wall = {}
+    t0 = time.perf_counter()
+    flights = fly_pilots(args.durations, args.flights_per_duration, pilot_cfg, seed=args.seed)
+    wall["fly_s"] = time.perf_counter() - t0
+    if mocap_dir.is_dir():  # --force: no stale takes of an earlier, larger run
+        for old in mocap_dir.glob("T*_f*.csv"):
+            old.unlink()
+    pairs = write_mocap(flights, mocap_dir, body=BODY, crop_after_b=args.crop_after_b)
+    npz = import_flights(pairs, body=BODY, out=flights_dir, force=args.force)
+    wall["record_import_s"] = time.perf_counter() - t0 - wall["fly_s"]
+    manifest = {
+        "seed": args.seed,
+        "pilot": asdict(pilot_cfg),
+        "flights": [
+            {"name": f.name, "duration_s": f.duration_s, "file": p.name, "mocap": str(m), "actions": str(a),
+             "cropped_after_b": any(abs(f.duration_s - d) < 1e-9 for d in args.crop_after_b),
+             "t_b_s": f.times.t_b, "open_time_s": f.open_time_s,
+             "open_minus_t_b_s": f.open_time_s - f.times.t_b,
+             "coef_scale": list(f.coef_scale), "pilot": asdict(f.pilot)}
+            for f, p, (m, a) in zip(flights, npz, pairs, strict=True)
+        ],
+    }
+    write_json(out / "manifest.json", manifest)
+    summary = augment_folder(flights_dir, [f.duration_s for f in flights], h5, cfg, force=args.force)
+    wall["augment_s"] = time.perf_counter() - t0 - wall["fly_s"] - wall["record_import_s"]
+    wall["total_s"] = time.perf_counter() - t0
+    summary["wall_s"] = wall
+    summary["open_minus_t_b_s"] = {f["name"]: f["open_minus_t_b_s"] for f in manifest["flights"]}
+    write_json(out / "summary.json", summary)
+    print("pilot opening time relative to t_B (negative = before B; the paper's humans all opened before B):")
+    for f in manifest["flights"]:
+        print(f"  {f['name']}: {f['open_minus_t_b_s']:+.3f} s (k_L {f['coef_scale'][0]:.2f}, "
+              f"k_D {f['coef_scale'][1]:.2f}{', recorded after B' if f['cropped_after_b'] else ''})")
+    _print_summary(summary)
+    print(f"wall time {wall['total_s']:.1f} s (fly {wall['fly_s']:.1f}, record+import "
+          f"{wall['record_import_s']:.1f}, augment {wall['augment_s']:.1f})")
+    return 0
+
+
+def run_augment(args: AugmentArgs) -> int:
+    """Augment a user's import folder; prints the summary."""
+    from flysquirrel.learn.augment import AugmentConfig, augment_folder
+
+    cfg = AugmentConfig(copies=args.copies, diff=args.diff, lowpass_hz=args.lowpass_hz, seed=args.seed)
+    _print_summary(augment_folder(args.flights, args.durations, args.out, cfg, force=args.force))
+    return 0
+
+
+def run_show(args: ShowArgs) -> int:
+    """Draw the demonstrators' actions; prints the figure's path."""
+    from flysquirrel.plots.demos import plot_demos
+
+    print(f"wrote {plot_demos(args.data, args.out)}")
+    return 0

@@ -1,0 +1,270 @@
+"""`flysquirrel wing`: draw the wing mechanism and membrane at several openings, print area and centroid.
+
+The figure is the documentation of our wing geometry (the paper gives no dimensions, SPEC §3): a top view of
+the quadrotor (arms, motor discs, body, envelope) with both wings' linkage and membrane per opening, the 12
+points numbered on the folded panel, and area / centroid against the opening with the decagon -> octagon
+switch marked. Deterministic output: the PNG is overwritten (atomically) on every run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from flysquirrel.config import WingGeometry
+from flysquirrel.errors import ConfigError, UserError
+
+PROP_RADIUS_M = 0.0508  # 4 in propellers (SPEC §2), drawing only
+BODY_HALF_M = (0.085, 0.035)  # half length, half width of the body plate (battery + FC), drawing only
+
+
+@dataclass(frozen=True)
+class WingArgs:
+    """Draw the wing mechanism and print membrane area and centroid against the opening."""
+
+    out: Path | None = None
+    """Folder for the figure: writes <out>/wing.png (created if missing); default ./wing.png."""
+    json: bool = False
+    """Print the table as JSON instead of a text table."""
+    openings: int = 5
+    """Number of openings drawn and tabulated, evenly spaced in [0, 1] (>= 2)."""
+
+
+def _rows(geom: WingGeometry, openings: int) -> list[dict]:
+    import torch
+
+    from flysquirrel.sim.wing import servo_angle_rad, wing_area_centroid
+
+    a = torch.linspace(0.0, 1.0, openings, dtype=torch.float64)
+    area, centroid, vertices = wing_area_centroid(geom, a)
+    servo = servo_angle_rad(geom, a)
+    return [
+        {
+            "opening": float(a[i]),
+            "servo_deg": math.degrees(float(servo[i])),
+            "area_m2": 2.0 * float(area[i]),
+            "area_each_wing_m2": float(area[i]),
+            "centroid_x_m": float(centroid[i, 0]),
+            "centroid_y_m": 0.0,  # the right wing mirrors the left
+            "centroid_z_m": geom.membrane_z_m,
+            "vertices": int(vertices[i]),
+        }
+        for i in range(openings)
+    ]
+
+
+def _print_table(rows: list[dict], switch: float | None, geom: WingGeometry) -> None:
+    print(
+        f"{'opening':>7} {'servo_deg':>9} {'wing_cm2':>8} {'total_cm2':>9} {'cx_mm':>7} {'cy_mm':>6} {'vertices':>8}"
+    )
+    for r in rows:
+        print(
+            f"{r['opening']:7.3f} {r['servo_deg']:9.2f} {r['area_each_wing_m2'] * 1e4:8.1f} {r['area_m2'] * 1e4:9.1f} "
+            f"{r['centroid_x_m'] * 1e3:7.2f} {r['centroid_y_m'] * 1e3:6.2f} {r['vertices']:8d}"
+        )
+    if switch is None:
+        print("no decagon/octagon switch in the servo range")
+    else:
+        servo = geom.servo_folded_deg + switch * (geom.servo_open_deg - geom.servo_folded_deg)
+        print(
+            f"switch ({{1}}, {{3}}, {{4}} collinear) at opening {switch:.4f} (servo {servo:.2f} deg): "
+            "decagon below, octagon above"
+        )
+
+
+def _draw_panel(ax, geom: WingGeometry, opening: float, *, numbered: bool) -> None:
+    import torch
+
+    from flysquirrel.sim.wing import _chain, _to_body_left, membrane_polygon, servo_angle_rad, wing_points
+
+    # plot coordinates: horizontal = y_b (right), vertical = x_b (forward): a top view
+    env_l, env_w = geom.envelope_m
+    ax.add_patch(_rect(-env_w / 2, -env_l / 2, env_w, env_l, ls="--", ec="0.5", fc="none", lw=0.8))
+    ax.add_patch(
+        _rect(-BODY_HALF_M[1], -BODY_HALF_M[0], 2 * BODY_HALF_M[1], 2 * BODY_HALF_M[0], ec="k", fc="0.85")
+    )
+    for mx, my in (geom.front_motor_m, geom.rear_motor_m):
+        for side in (-1.0, 1.0):
+            ax.plot([0.0, side * my], [0.0, mx], color="k", lw=3.0, solid_capstyle="round", zorder=2)
+            ax.add_patch(_circle((side * my, mx), PROP_RADIUS_M, ec="0.4", fc="0.93", lw=0.8, zorder=1))
+            ax.add_patch(_circle((side * my, mx), 0.012, ec="k", fc="0.3", zorder=3))
+    a = torch.tensor([opening], dtype=torch.float64)
+    pts = wing_points(geom, a)[0]  # (12, 2) left wing, body x, y
+    poly = membrane_polygon(pts)
+    c = {k: _to_body_left(v)[0] for k, v in _chain(geom, a).items() if v.dim() == 2}
+    for side in (1.0, -1.0):  # left wing, then its mirror
+        sy = -1.0 if side < 0 else 1.0  # right wing: y -> -y
+
+        def xy(p, sy=sy):
+            return [float(p[1]) * sy], [float(p[0])]
+
+        ax.fill(
+            [float(p[1]) * sy for p in poly],
+            [float(p[0]) for p in poly],
+            color="C0",
+            alpha=0.35,
+            lw=0,
+            zorder=4,
+        )
+        ax.plot(
+            [float(p[1]) * sy for p in poly] + [float(poly[0, 1]) * sy],
+            [float(p[0]) for p in poly] + [float(poly[0, 0])],
+            color="C0",
+            lw=1.0,
+            zorder=5,
+        )
+        links = (
+            (pts[10], c["crank_pin"], c["rocker_pin"], pts[11]),  # 4-bar: crank r2, coupler r3, rocker r4
+            (pts[10], pts[2], pts[3], pts[4]),  # horn arm 2, front rod, front finger
+            (pts[11], pts[7], pts[6], pts[5]),  # rocker output arm, rear rod, rear finger
+        )
+        for color, chain in zip(("C2", "C3", "C1"), links, strict=True):
+            ax.plot(
+                [float(p[1]) * sy for p in chain],
+                [float(p[0]) for p in chain],
+                color=color,
+                lw=1.6,
+                marker="o",
+                ms=2.5,
+                zorder=6,
+            )
+    if numbered:
+        for k in range(pts.shape[0]):
+            ax.annotate(
+                str(k + 1),
+                (float(pts[k, 1]), float(pts[k, 0])),
+                fontsize=7,
+                color="k",
+                zorder=8,
+                xytext=(3, 2),
+                textcoords="offset points",
+            )
+    area = 2.0 * _area(poly)
+    servo = math.degrees(float(servo_angle_rad(geom, opening)))
+    ax.set_title(
+        f"a = {opening:.2f}, servo {servo:.0f}°: {area * 1e4:.0f} cm², {poly.shape[0]}-gon", fontsize=9
+    )
+    ax.set_aspect("equal")
+    ax.set_xlim(-0.25, 0.25)
+    ax.set_ylim(-0.215, 0.215)
+    ax.set_xticks([-0.2, 0.0, 0.2])
+    ax.set_yticks([-0.15, 0.0, 0.15])
+    ax.tick_params(labelsize=7)
+    ax.set_xlabel("y_b [m] (right)", fontsize=7)
+    ax.set_ylabel("x_b [m] (forward)", fontsize=7)
+
+
+def _area(poly) -> float:
+    from flysquirrel.sim.wing import polygon_area_centroid
+
+    return float(polygon_area_centroid(poly)[0])
+
+
+def _rect(x, y, w, h, **kw):
+    from matplotlib.patches import Rectangle
+
+    return Rectangle((x, y), w, h, **kw)
+
+
+def _circle(xy, r, **kw):
+    from matplotlib.patches import Circle
+
+    return Circle(xy, r, **kw)
+
+
+def _draw_curves(ax, geom: WingGeometry, rows: list[dict], switch: float | None) -> None:
+    import torch
+
+    from flysquirrel.sim.wing import wing_area_centroid
+
+    a = torch.linspace(0.0, 1.0, 201, dtype=torch.float64)
+    area, centroid, _ = wing_area_centroid(geom, a)
+    ax.plot(a, 2e4 * area, "C0", label="area, both wings")
+    ax.plot([r["opening"] for r in rows], [r["area_m2"] * 1e4 for r in rows], "o", color="C0", ms=4)
+    ax.set_xlabel("opening a (0 folded, 1 open)", fontsize=8)
+    ax.set_ylabel("membrane area [cm²]", color="C0", fontsize=8)
+    twin = ax.twinx()
+    twin.plot(a, 1e3 * centroid[:, 0], "C3", label="centroid x_b")
+    twin.set_ylabel("centroid x_b [mm]", color="C3", fontsize=8)
+    shift = 1e3 * float(centroid[-1, 0] - centroid[0, 0])
+    if switch is not None:
+        ax.axvline(switch, color="k", ls="--", lw=0.8)
+        ax.text(
+            switch,
+            0.02,
+            f" switch a = {switch:.3f}\n {{1}},{{3}},{{4}} collinear",
+            transform=ax.get_xaxis_transform(),
+            fontsize=7,
+            va="bottom",
+        )
+        ax.text(
+            switch / 2, 0.95, "decagon", transform=ax.get_xaxis_transform(), ha="center", fontsize=8, va="top"
+        )
+        ax.text(
+            (1 + switch) / 2,
+            0.95,
+            "octagon",
+            transform=ax.get_xaxis_transform(),
+            ha="center",
+            fontsize=8,
+            va="top",
+        )
+    ax.set_title(f"area and centroid (shift {shift:+.1f} mm)", fontsize=9)
+    ax.tick_params(labelsize=7)
+    twin.tick_params(labelsize=7)
+    ax.grid(alpha=0.3)
+
+
+def _figure(geom: WingGeometry, rows: list[dict], switch: float | None, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from flysquirrel.io import atomic_path
+
+    num = len(rows) + 1
+    ncols = min(3, num)
+    nrows = math.ceil(num / ncols)
+    fig, axes = plt.subplots(
+        nrows, ncols, figsize=(4.3 * ncols, 4.1 * nrows), constrained_layout=True, squeeze=False
+    )
+    flat = axes.flatten()
+    for i, r in enumerate(rows):
+        _draw_panel(flat[i], geom, r["opening"], numbered=(i == 0))
+    _draw_curves(flat[len(rows)], geom, rows, switch)
+    for ax in flat[num:]:
+        ax.set_visible(False)
+    fig.suptitle(
+        "flysquirrel wing mechanism (top view): servo -> 4-bar (green) -> sliders on the arms "
+        "(red front, orange rear), membrane (blue)",
+        fontsize=9,
+    )
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def run(args: WingArgs, *, geom: WingGeometry | None = None) -> int:
+    from flysquirrel.sim.wing import switch_opening, validate_geometry
+
+    if args.openings < 2:
+        raise ConfigError(f"--openings must be >= 2 (folded and open at least), got {args.openings}")
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        raise UserError(
+            f"--out {args.out} is a file; pass a folder (the figure is written as <out>/wing.png)"
+        )
+    geom = WingGeometry() if geom is None else geom
+    validate_geometry(geom)
+    path = (Path(".") if args.out is None else Path(args.out)) / "wing.png"
+    rows = _rows(geom, args.openings)
+    switch = switch_opening(geom)
+    _figure(geom, rows, switch, path)
+    if args.json:
+        print(json.dumps({"rows": rows, "switch_opening": switch, "png": str(path)}, indent=2))
+    else:
+        _print_table(rows, switch, geom)
+        print(f"wrote {path}")
+    return 0

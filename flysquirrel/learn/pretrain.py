@@ -1,0 +1,270 @@
+"""Supervised pretraining of the Transformer-VAE base policy on demonstration windows (paper appendix,
+SPEC §7).
+
+One loop: per epoch, shuffled batches -> loss = MSE + kl_weight * KL -> AdamW step; every `eval_every`
+epochs the validation MSE of the deterministic policy (z = mu, output clipped to [0, 1]: what RL will
+use) on held-out whole flights, a metrics.csv row, TensorBoard scalars and an atomic resume checkpoint.
+
+Run folder:
+    config.json     PretrainConfig (+ VaeConfig), data path and sha256, the flight split
+    metrics.csv     one row per evaluation
+    tb/             TensorBoard events
+    checkpoint.pt   resume state: weights, optimizer, epoch, step, torch RNG, best so far
+    model.pt        the best-validation base policy (`flysquirrel.learn.vae.load_base_policy`)
+
+Reproducibility: weights are initialised after torch.manual_seed(seed); epoch e shuffles with its own
+generator seeded by (seed, e); dropout and the reparameterisation noise draw from the global torch RNG,
+whose state the checkpoint carries, so a resumed run equals an uninterrupted one (same thread count).
+
+KL note: with the KL summed over the batch (ACTOR), its weight per window grows with the batch. The
+paper's batch (one flight and its 100 copies, ~60 000 windows) times 1e-6 makes the KL cost ~0.06 per
+nat of information z carries about a window, against an action variance of ~0.2: the latent can carry
+only a few nats, which caps the accuracy. Batches of ~1000 windows cost ~1e-3 per nat.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import json
+import math
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import torch
+from tqdm.auto import tqdm
+
+from flysquirrel.errors import ConfigError, DataError
+from flysquirrel.learn.dataset import WindowDataset, load_windows, split_flights
+from flysquirrel.learn.vae import TransformerVae, VaeConfig, atomic_save, save_base_policy, vae_loss
+
+STATE_KIND = "flysquirrel.pretrain-state/1"
+CSV_FIELDS = ("epoch", "step", "lr", "train_loss", "train_mse", "train_kl", "val_mse", "best_val_mse",
+              "wall_s")
+
+
+@dataclass(frozen=True)
+class PretrainConfig:
+    """Optimisation of the base policy; the presets are in PRESETS."""
+
+    lr: float = 2e-3
+    """Peak AdamW learning rate (paper: 1e-5, constant)."""
+    lr_schedule: Literal["constant", "cosine"] = "cosine"
+    """'constant' (paper) or a linear warm-up over `warmup_steps` then cosine decay to lr * lr_final_ratio."""
+    warmup_steps: int = 50
+    """Optimisation steps of linear warm-up (cosine schedule only)."""
+    lr_final_ratio: float = 0.02
+    """Learning rate at the last step as a fraction of `lr` (cosine schedule only)."""
+    batch_unit: Literal["window", "flight"] = "window"
+    """What `batch_size` counts: windows, or whole original flights with all their copies (paper)."""
+    batch_size: int = 1024
+    """Windows (or flights, see batch_unit) per optimisation step (paper: 1 flight = 101 trajectories)."""
+    epochs: int = 8
+    """Passes over the training windows (paper: 1500)."""
+    weight_decay: float = 0.01
+    """AdamW decoupled weight decay (PyTorch's default; the paper does not say)."""
+    val_per_duration: int = 1
+    """Whole original flights per reference duration held out for validation, with all their copies."""
+    seed: int = 0
+    """Seeds the weights, the flight split, the data order, dropout and z noise."""
+    eval_every: int = 1
+    """Epochs between validations; each also writes metrics, TensorBoard and the resume checkpoint."""
+    target_val_mse: float | None = None
+    """Stop after the first validation at or below this MSE (None: run all epochs)."""
+    model: VaeConfig = field(default_factory=VaeConfig)
+    """Transformer-VAE sizes and KL weight."""
+
+    def __post_init__(self) -> None:
+        if not (self.lr > 0 and math.isfinite(self.lr)):
+            raise ConfigError(f"pretrain.lr must be > 0, got {self.lr}")
+        for name in ("batch_size", "epochs", "eval_every"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"pretrain.{name} must be >= 1, got {getattr(self, name)}")
+        if self.warmup_steps < 0 or self.val_per_duration < 0 or self.weight_decay < 0:
+            raise ConfigError("pretrain.warmup_steps, val_per_duration and weight_decay must be >= 0")
+        if not 0 <= self.lr_final_ratio <= 1:
+            raise ConfigError(f"pretrain.lr_final_ratio must be in [0, 1], got {self.lr_final_ratio}")
+        if self.batch_unit not in ("window", "flight") or self.lr_schedule not in ("constant", "cosine"):
+            raise ConfigError(f"pretrain.batch_unit {self.batch_unit!r} or lr_schedule {self.lr_schedule!r} "
+                              "unknown; use 'window'/'flight' and 'constant'/'cosine'")
+
+
+PRESETS: dict[str, PretrainConfig] = {
+    # paper appendix: AdamW, lr 1e-5, batch 101 (one flight and its 100 copies, all windows), 1500 epochs
+    "paper": PretrainConfig(lr=1e-5, lr_schedule="constant", warmup_steps=0, batch_unit="flight",
+                            batch_size=1, epochs=1500, eval_every=25),
+    # sized for a 2-core CPU: ~3 minutes on the 909-trajectory set (measurements in the lead's report)
+    "default": PretrainConfig(),
+    # a few seconds on a tiny file, for tests and CI
+    "smoke": PretrainConfig(lr=3e-3, warmup_steps=2, batch_size=128, epochs=2),
+}
+
+
+def learning_rate(cfg: PretrainConfig, step: int, total_steps: int) -> float:
+    """lr at optimisation step `step` (0-based): constant, or warm-up then cosine to lr * lr_final_ratio."""
+    if cfg.lr_schedule == "constant":
+        return cfg.lr
+    if step < cfg.warmup_steps:
+        return cfg.lr * (step + 1) / cfg.warmup_steps
+    progress = (step - cfg.warmup_steps) / max(1, total_steps - cfg.warmup_steps - 1)
+    floor = cfg.lr * cfg.lr_final_ratio
+    return floor + (cfg.lr - floor) * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+
+def epoch_batches(data: WindowDataset, cfg: PretrainConfig, epoch: int) -> list[torch.Tensor]:
+    """Window indices of each step of `epoch`, shuffled by a generator seeded with (seed, epoch)."""
+    gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + epoch)
+    if cfg.batch_unit == "window":
+        return list(torch.randperm(len(data), generator=gen).split(cfg.batch_size))
+    present = torch.unique(data.flight_index)
+    order = present[torch.randperm(len(present), generator=gen)]
+    batches = []
+    for chunk in order.split(cfg.batch_size):
+        idx = torch.nonzero(torch.isin(data.flight_index, chunk)).reshape(-1)
+        batches.append(idx[torch.randperm(len(idx), generator=gen)])
+    return batches
+
+
+def validation_mse(model: TransformerVae, data: WindowDataset, chunk: int = 16384) -> float:
+    """Mean (act(s) - a)^2 of the deterministic, clipped policy over all windows (nan if none)."""
+    if len(data) == 0:
+        return math.nan
+    total = 0.0
+    for x, a in zip(data.windows.split(chunk), data.actions.split(chunk), strict=True):
+        total += float(((model.act(x) - a) ** 2).sum())
+    return total / len(data)
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 22), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _config_from_dict(d: dict) -> PretrainConfig:
+    return PretrainConfig(**{**d, "model": VaeConfig(**d["model"])})
+
+
+def _prepare_run_folder(
+    out: Path, cfg: PretrainConfig, record: dict, *, resume: bool, force: bool
+) -> dict | None:
+    """Create/check the run folder; the resume state when resuming."""
+    if resume:
+        if not (out / "checkpoint.pt").is_file() or not (out / "config.json").is_file():
+            raise ConfigError(f"{out}: nothing to resume (no checkpoint.pt/config.json); drop --resume")
+        saved = json.loads((out / "config.json").read_text())
+        if _config_from_dict(saved["pretrain"]) != cfg or saved["data_sha256"] != record["data_sha256"]:
+            diff = [k for k, v in dataclasses.asdict(cfg).items() if saved["pretrain"].get(k) != v]
+            raise ConfigError(
+                f"{out} was started with other settings ({diff or 'data file'} differ); "
+                "resume with the same preset, flags and data, or start a new --out"
+            )
+        state = torch.load(out / "checkpoint.pt", map_location="cpu", weights_only=True)
+        if not isinstance(state, dict) or state.get("kind") != STATE_KIND:
+            raise DataError(
+                f"{out / 'checkpoint.pt'}: not a pretraining checkpoint; start a new run with --force"
+            )
+        return state
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"run folder {out} is a file; pass a folder to --out")
+    if out.exists() and any(out.iterdir()):
+        if not force:
+            raise ConfigError(
+                f"run folder {out} is not empty; pass --force to overwrite or --resume to continue"
+            )
+        for name in ("config.json", "metrics.csv", "checkpoint.pt", "model.pt"):
+            (out / name).unlink(missing_ok=True)
+        shutil.rmtree(out / "tb", ignore_errors=True)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(record, indent=2) + "\n")
+    return None
+
+
+def pretrain(data_path: Path, out: Path, cfg: PretrainConfig, *, resume: bool = False, force: bool = False,
+             progress: bool = True) -> dict:
+    """Train the base policy into run folder `out`; returns the final metrics (also in model.pt)."""
+    from torch.utils.tensorboard import SummaryWriter  # slow import, only when training
+
+    data_path, out = Path(data_path), Path(out)
+    data = load_windows(data_path)
+    train_flights, val_flights = split_flights(data.flights, data.durations_s,
+                                               val_per_duration=cfg.val_per_duration, seed=cfg.seed)
+    train, val = data.subset(train_flights), data.subset(val_flights)
+    split = {"train_flights": train_flights, "val_flights": val_flights}
+    record = {"pretrain": dataclasses.asdict(cfg), "data": str(data_path),
+              "data_sha256": file_sha256(data_path), **split, "torch": torch.__version__}
+    state = _prepare_run_folder(out, cfg, record, resume=resume, force=force)
+
+    torch.manual_seed(cfg.seed)
+    model = TransformerVae(cfg.model)
+    current = train.windows[:, -1]  # every state is s_t of exactly one window: (W, 12)
+    model.set_normalization(current.mean(0), current.std(0))
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    total_steps = cfg.epochs * len(epoch_batches(train, cfg, 0))
+    epoch, step, wall_before, finished, best_val, best_epoch, metrics = 0, 0, 0.0, False, math.inf, -1, {}
+    rows = []
+    if state is not None:
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        torch.set_rng_state(state["rng"])
+        epoch, step, wall_before, finished = state["epoch"], state["step"], state["wall_s"], state["finished"]
+        best_val, best_epoch, metrics = state["best_val_mse"], state["best_epoch"], state["metrics"]
+        with open(out / "metrics.csv", newline="") as f:  # drop rows logged after the checkpoint
+            rows = [r for r in csv.DictReader(f) if int(r["epoch"]) <= epoch]
+    with open(out / "metrics.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+    tb = SummaryWriter(str(out / "tb"), purge_step=step + 1 if state is not None else None)
+    bar = tqdm(total=total_steps, initial=step, desc="pretrain", unit="step", disable=not progress)
+    start = time.perf_counter()
+    while epoch < cfg.epochs and not finished:
+        model.train()
+        sums = torch.zeros(3, dtype=torch.float64)  # loss, MSE and KL summed over the epoch's windows
+        for idx in epoch_batches(train, cfg, epoch):
+            for group in optimizer.param_groups:
+                group["lr"] = learning_rate(cfg, step, total_steps)
+            out_b = model(train.windows[idx])  # (B, 3, 12) -> action, mu, logvar
+            loss, mse, kl = vae_loss(out_b, train.actions[idx], kl_weight=cfg.model.kl_weight)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            step += 1
+            n = len(idx)
+            sums += torch.tensor((loss.item() * n, mse.item() * n, kl.item()), dtype=torch.float64)
+            bar.update(1)
+        epoch += 1
+        if epoch % cfg.eval_every and epoch < cfg.epochs:
+            continue
+
+        val_mse = validation_mse(model, val)
+        if not val_mse > best_val:  # also the first eval, and every eval without validation data (nan)
+            best_val, best_epoch = val_mse, epoch
+        train_loss, train_mse, train_kl = (sums / len(train)).tolist()
+        metrics = dict(epoch=epoch, step=step, lr=optimizer.param_groups[0]["lr"], train_loss=train_loss,
+                       train_mse=train_mse, train_kl=train_kl, val_mse=val_mse, best_val_mse=best_val,
+                       wall_s=wall_before + time.perf_counter() - start)
+        with open(out / "metrics.csv", "a", newline="") as f:
+            csv.DictWriter(f, fieldnames=CSV_FIELDS).writerow(metrics)
+        for key in ("lr", "train_loss", "train_mse", "train_kl", "val_mse"):
+            tb.add_scalar(f"pretrain/{key}", metrics[key], step)
+        tb.flush()
+        bar.set_postfix(train_mse=f"{train_mse:.2e}", val_mse=f"{val_mse:.2e}")
+        if best_epoch == epoch:
+            save_base_policy(model, out / "model.pt", metrics={**metrics, **split})
+        finished = cfg.target_val_mse is not None and val_mse <= cfg.target_val_mse
+        state = dict(kind=STATE_KIND, epoch=epoch, step=step, wall_s=metrics["wall_s"], finished=finished,
+                     model=model.state_dict(), optimizer=optimizer.state_dict(), rng=torch.get_rng_state(),
+                     best_val_mse=best_val, best_epoch=best_epoch, metrics=metrics)
+        atomic_save(state, out / "checkpoint.pt")
+    bar.close()
+    tb.close()
+    reached = cfg.target_val_mse is not None and best_val <= cfg.target_val_mse
+    return {**metrics, "best_epoch": best_epoch, "train_windows": len(train), "val_windows": len(val),
+            "reached_target": reached}
