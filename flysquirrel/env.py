@@ -264,8 +264,9 @@ class FlySquirrelEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, cfg: EnvConfig = EnvConfig(num_envs=1), flight: FlightConfig = FlightConfig(),
-                 *, seed: int = 0) -> None:
+    def __init__(
+        self, cfg: EnvConfig = EnvConfig(num_envs=1), flight: FlightConfig = FlightConfig(), *, seed: int = 0
+    ) -> None:
         if cfg.num_envs != 1:
             cfg = EnvConfig(**{**cfg.__dict__, "num_envs": 1})
         self.vec = FlySquirrelVecEnv(cfg, flight, seed=seed)
@@ -285,4 +286,10 @@ class FlySquirrelEnv(gym.Env):
         out_info = {"reward_terms": terms}
         if "episode" in info:
             out_info["episode"] = {k: float(v[0]) for k, v in info["episode"].items()}
-        return (obs[0].cpu().numpy().astype(np.float32), float(reward[0]), bool(term[0]), bool(trunc[0]), out_info)
+        return (
+            obs[0].cpu().numpy().astype(np.float32),
+            float(reward[0]),
+            bool(term[0]),
+            bool(trunc[0]),
+            out_info,
+        )

@@ -20,8 +20,9 @@ def _dynamics_params(
 ) -> DynamicsParams:
     """DynamicsParams of the default vehicle without the linkage (wing.py): the wing table is linear,
     area 0 -> wing_area_max_m2 and centroid 0 -> wing_centroid_open_b over 11 openings (area 0 = no wing).
-    Defaults: VehicleConfig numbers with 4 N motors, tau 0.06 s, CdA 0.01 m^2, 240 Hz x 2 substeps, Euler, servo 600 deg/s over a 90 deg range
-    (6.667 /s) with 5 steps (0.02 s at 240 Hz) of delay. overrides: any DynamicsParams field."""
+    Defaults: VehicleConfig numbers with 4 N motors, tau 0.06 s, CdA 0.01 m^2, 240 Hz x 2 substeps, Euler,
+    servo 600 deg/s over a 90 deg range (6.667 /s) with 5 steps (0.02 s at 240 Hz) of delay.
+    overrides: any DynamicsParams field."""
     # the hand-computed examples in the tests use these SPEC §2 values, not the calibrated defaults
     v = VehicleConfig(thrust_max_n=4.0, motor_tau_s=0.06, body_drag_cda_m2=0.01)
     grid = torch.linspace(0.0, 1.0, 11, dtype=dtype)

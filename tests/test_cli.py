@@ -22,8 +22,25 @@ def test_fly_json_metrics(tmp_path, capsys):
 
 
 def test_fly_many_envs_gives_per_env_lists(tmp_path, capsys):
-    assert main(["fly", "--duration", "2.0", "--wings", "after-b", "--num-envs", "3", "--randomize", "--json",
-                 "--no-plot", "--out", str(tmp_path)]) == 0
+    assert (
+        main(
+            [
+                "fly",
+                "--duration",
+                "2.0",
+                "--wings",
+                "after-b",
+                "--num-envs",
+                "3",
+                "--randomize",
+                "--json",
+                "--no-plot",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     out = json.loads(capsys.readouterr().out)
     assert len(out["per_env"]["v_B"]) == 3
     assert np.std(out["per_env"]["decreased_velocity"]) > 0  # the coefficients differ per drone
@@ -36,8 +53,22 @@ def test_fly_schedule_equals_mode(tmp_path, capsys):
     steps = round((2.0 + 0.5) * 240)
     sched = tmp_path / "zeros.csv"
     sched.write_text("action\n" + "0\n" * steps)
-    assert main(["fly", "--duration", "2.0", "--wings", f"schedule:{sched}", "--json", "--no-plot",
-                 "--out", str(tmp_path)]) == 0
+    assert (
+        main(
+            [
+                "fly",
+                "--duration",
+                "2.0",
+                "--wings",
+                f"schedule:{sched}",
+                "--json",
+                "--no-plot",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     replay = json.loads(capsys.readouterr().out)
     assert replay["decreased_velocity"] == pytest.approx(folded["decreased_velocity"], abs=1e-6)
 
@@ -74,14 +105,34 @@ def test_bad_schedule_file(content, message, tmp_path, capsys):
 
 
 def test_console_script_exit_code(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "flysquirrel.cli", "fly", "--wings", "nope"],
-                          capture_output=True, text=True, cwd=tmp_path)
+    proc = subprocess.run(
+        [sys.executable, "-m", "flysquirrel.cli", "fly", "--wings", "nope"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
     assert proc.returncode == 2 and "unknown --wings" in proc.stderr
 
 
 def test_bench_sim_json(capsys):
-    assert main(["bench", "sim", "--num-envs", "8", "--substeps", "1", "--modes", "eager", "--seconds", "0.2",
-                 "--json"]) == 0
+    assert (
+        main(
+            [
+                "bench",
+                "sim",
+                "--num-envs",
+                "8",
+                "--substeps",
+                "1",
+                "--modes",
+                "eager",
+                "--seconds",
+                "0.2",
+                "--json",
+            ]
+        )
+        == 0
+    )
     rows = json.loads(capsys.readouterr().out)["results"]
     assert rows[0]["num_envs"] == 8 and rows[0]["env_steps_per_s"] > 0 and rows[0]["peak_mem_mb"] > 0
 

@@ -52,8 +52,9 @@ def test_dense_reward_telescopes_to_paper_terms():
     # dense: sum of speed_at_b = 5 v_B, sum of speed_decrease = 10 (v_B - v_E); sparse pays the same at B and at the end
     sums = {}
     for form in ("dense", "sparse"):
-        env = FlySquirrelVecEnv(EnvConfig(num_envs=2, durations_s=(2.0,), randomize_coefs=False,
-                                          reward=RewardConfig(form=form)))
+        env = FlySquirrelVecEnv(
+            EnvConfig(num_envs=2, durations_s=(2.0,), randomize_coefs=False, reward=RewardConfig(form=form))
+        )
         env.reset(seed=0)
         acc = {"speed_at_b": 0.0, "speed_decrease": 0.0, "action_rate": 0.0}
         steps = int(env.model.num_steps[0])
@@ -65,8 +66,9 @@ def test_dense_reward_telescopes_to_paper_terms():
         assert bool(term.all()) and not bool(trunc.any())
         ep = info["episode"]
         np.testing.assert_allclose(acc["speed_at_b"], 5.0 * ep["v_B"].numpy(), rtol=1e-4, atol=1e-4)
-        np.testing.assert_allclose(acc["speed_decrease"], 10.0 * ep["decreased_velocity"].numpy(), rtol=1e-4,
-                                   atol=1e-4)
+        np.testing.assert_allclose(
+            acc["speed_decrease"], 10.0 * ep["decreased_velocity"].numpy(), rtol=1e-4, atol=1e-4
+        )
         # one switch 0 -> 1 costs 0.275 (drone 1); drone 0 never moves its wings
         np.testing.assert_allclose(acc["action_rate"], [0.0, -0.275], atol=1e-6)
         sums[form] = acc

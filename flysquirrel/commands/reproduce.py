@@ -66,11 +66,18 @@ def simulator_stage(out: Path, *, episodes: int, seed: int, console) -> dict:
     from flysquirrel.rollout import fixed_wings, fly_episode
 
     flight = FlightConfig()
-    results: dict = {"schema": "flysquirrel.results.simulator/1", "episodes": episodes, "seed": seed, "cells": {}}
+    results: dict = {
+        "schema": "flysquirrel.results.simulator/1",
+        "episodes": episodes,
+        "seed": seed,
+        "cells": {},
+    }
     for i, duration in enumerate(PAPER_DURATIONS_S):
         cell: dict = {"paper_nominal": PAPER_NOMINAL_M_S[i], "paper_residual": PAPER_RESIDUAL_M_S[i]}
         for mode in WING_MODES:
-            env = FlySquirrelVecEnv(EnvConfig(num_envs=1, durations_s=(duration,), randomize_coefs=False), flight)
+            env = FlySquirrelVecEnv(
+                EnvConfig(num_envs=1, durations_s=(duration,), randomize_coefs=False), flight
+            )
             nominal, log = fly_episode(env, fixed_wings(mode, env), record=True)
             env_r = FlySquirrelVecEnv(
                 EnvConfig(num_envs=episodes, durations_s=(duration,), randomize_coefs=True), flight, seed=seed
@@ -78,7 +85,9 @@ def simulator_stage(out: Path, *, episodes: int, seed: int, console) -> dict:
             rand, _ = fly_episode(env_r, fixed_wings(mode, env_r), seed=seed, record=False)
             cell[mode] = {
                 "nominal_coefs": {k: float(v[0]) for k, v in nominal.items()},
-                "randomized": {k: {"mean": float(np.mean(v)), "std": float(np.std(v))} for k, v in rand.items()},
+                "randomized": {
+                    k: {"mean": float(np.mean(v)), "std": float(np.std(v))} for k, v in rand.items()
+                },
             }
             if mode in ("folded", "after-b"):
                 plot_flight(
@@ -118,11 +127,12 @@ def write_report(out: Path) -> Path:
     ]
     for t, c in sim["cells"].items():
         f, b, o = c["folded"], c["after-b"], c["open"]
+        fr, br = f["randomized"]["decreased_velocity"], b["randomized"]["decreased_velocity"]
         lines.append(
             f"| {t} | {c['paper_nominal']:.4f} | {f['nominal_coefs']['decreased_velocity']:.4f} | "
-            f"{f['randomized']['decreased_velocity']['mean']:.4f} ± {f['randomized']['decreased_velocity']['std']:.4f} | "
+            f"{fr['mean']:.4f} ± {fr['std']:.4f} | "
             f"{c['paper_residual']:.4f} | {b['nominal_coefs']['decreased_velocity']:.4f} | "
-            f"{b['randomized']['decreased_velocity']['mean']:.4f} ± {b['randomized']['decreased_velocity']['std']:.4f} | "
+            f"{br['mean']:.4f} ± {br['std']:.4f} | "
             f"{o['nominal_coefs']['decreased_velocity']:.4f} |"
         )
     lines += ["", "## Fig. 6: reference vs actual, wings folded", ""]
