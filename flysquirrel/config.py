@@ -106,80 +106,82 @@ class ServoConfig:
 
 @dataclass(frozen=True)
 class WingGeometry:
-    """Link lengths and fixed points of the LEFT wing's chain and membrane (SPEC §3); the right wing mirrors it.
+    """Link lengths and fixed points of the LEFT wing's chain and membrane (SPEC §3); right = mirror in y.
 
-    The paper gives no dimensions; this is our design inside the 393.5 x 460.38 mm envelope (construction
+    The paper gives no dimensions: this is our design inside the 393.5 x 460.38 mm envelope (construction
     and point numbering {1}..{12}: `sim/wing.py`; drawing: `flysquirrel wing`). Points are (x, outboard)
     in the wing frame W: x = x_b forward, outboard = -y_b for the left wing; origin at the folded CoG.
-    Angles in W turn from x towards outboard. Values tuned so that both wings' area grows monotonically
-    from ~240 cm^2 to ~700 cm^2 and the membrane centroid moves back ~27.6 mm (paper's CoG shift).
+    Angles in W turn from x towards outboard. Tuned (then rounded to 1 mm, 1 deg) so that both wings'
+    area grows monotonically from 173 cm^2 to 661 cm^2, the membrane centroid moves back 27.5 mm (paper:
+    27.6 mm CoG shift) and the decagon turns into an octagon at opening 0.81.
     """
 
-    servo_folded_deg: float = 33.74
+    servo_folded_deg: float = 52.0
     """Servo angle theta_0 at action 0 (folded), deg: the 4-bar crank angle from its ground link."""
-    servo_open_deg: float = 153.76
-    """Servo angle theta_0 at action 1 (open), deg (MG92B: 180 deg travel)."""
+    servo_open_deg: float = 163.0
+    """Servo angle theta_0 at action 1 (open), deg: 111 deg of the MG92B's 180 deg travel."""
     front_motor_m: tuple[float, float] = (0.145, 0.18)
-    """Front-left motor (x, outboard), m: the front arm runs from the origin to it (VehicleConfig d_fp, d_fr)."""
+    """Front-left motor (x, outboard), m: the front arm runs from the origin to it (vehicle d_fp, d_fr)."""
     rear_motor_m: tuple[float, float] = (-0.145, 0.18)
-    """Rear-left motor (x, outboard), m: the rear arm (VehicleConfig -d_bp, d_br)."""
+    """Rear-left motor (x, outboard), m: the rear arm runs from the origin to it (vehicle -d_bp, d_br)."""
     envelope_m: tuple[float, float] = (0.3935, 0.46038)
-    """Vehicle envelope L (x) x W (y), m, centred on the origin: every point must stay inside (paper Table I)."""
-    servo_shaft_m: tuple[float, float] = (0.0462, 0.0898)
-    """{11} Servo shaft (x, outboard), m: beside the front arm, on the membrane side (our design)."""
-    ground_link_deg: float = -165.83
-    """Direction of the 4-bar ground link, servo shaft {11} -> rocker pivot {12}, deg in W (our design)."""
-    r1_m: float = 0.1893
-    """4-bar ground link r1 (servo shaft to rocker pivot), m (our design)."""
-    r2_m: float = 0.0189
-    """4-bar crank r2 (servo horn arm 1), m (our design)."""
-    r3_m: float = 0.1899
-    """4-bar coupler r3, m (our design)."""
-    r4_m: float = 0.0241
+    """Vehicle envelope L (x) x W (y), m, centred on the origin; no point may leave it (paper Table I)."""
+    servo_shaft_m: tuple[float, float] = (0.043, 0.094)
+    """{11} Servo shaft (x, outboard), m: on the front arm, 25 mm to its membrane side (our design)."""
+    ground_link_deg: float = -142.0
+    """Direction of the 4-bar ground link {11} -> {12}, deg in W: back and inboard to the body."""
+    r1_m: float = 0.105
+    """4-bar ground link r1, servo shaft {11} to rocker pivot {12} (on the body), m (our design)."""
+    r2_m: float = 0.017
+    """4-bar crank r2 (servo horn arm 1), m; r2 = r4 so the rocker follows the servo (43 -> 148 deg)."""
+    r3_m: float = 0.107
+    """4-bar coupler r3, m; transmission angle stays in 44-145 deg over the servo range (our design)."""
+    r4_m: float = 0.017
     """4-bar rocker r4, m (our design)."""
     fourbar_sigma: int = -1
     """4-bar assembly mode sigma (+1 or -1) in theta_B = 2 atan2(-Q + sigma sqrt(.), S - P) (SPEC §3)."""
-    front_crank_m: float = 0.0444
-    """Servo horn arm 2 (front RRRP crank l_a, shaft {11} -> pin {3}), m (our design)."""
-    front_crank_offset_deg: float = 52.8
-    """Angle of horn arm 2 ahead of the crank r2, deg in W (fixed on the horn; our design)."""
-    front_rod_m: float = 0.0638
-    """Front rod l_c, pin {3} -> front slider {4}, m (our design)."""
+    front_crank_m: float = 0.04
+    """Servo horn arm 2 = front RRRP crank l_a, shaft {11} -> pin {3}, m (MG92B horns: 20-40 mm)."""
+    front_crank_offset_deg: float = 12.0
+    """Angle of horn arm 2 from horn arm 1 (the crank r2), deg in W, fixed on the horn (our design)."""
+    front_rod_m: float = 0.068
+    """Front rod l_c, pin {3} -> front slider {4}, m: the slider runs 143 -> 205 mm along the arm."""
     front_slider_sigma: int = 1
-    """Front slider assembly mode sigma_s (+1: slider outboard of the pin) (SPEC §3)."""
-    rear_crank_m: float = 0.0687
-    """Rocker output arm (rear RRRP crank l_a, pivot {12} -> pin {8}), m (our design)."""
-    rear_crank_offset_deg: float = 111.12
-    """Angle of the rocker output arm from the rocker r4, deg in W (fixed on the rocker; our design)."""
-    rear_rod_m: float = 0.0383
-    """Rear rod l_c, pin {8} -> rear slider {7}, m (our design)."""
+    """Front slider assembly mode sigma_s (+1: the slider is outboard of the pin) (SPEC §3)."""
+    rear_crank_m: float = 0.07
+    """Rocker output arm = rear RRRP crank l_a, pivot {12} -> pin {8}, m (our design)."""
+    rear_crank_offset_deg: float = 114.0
+    """Angle of the rocker output arm from the rocker r4, deg in W, fixed on the rocker (our design)."""
+    rear_rod_m: float = 0.067
+    """Rear rod l_c, pin {8} -> rear slider {7}, m: the slider runs 62 -> 184 mm along the arm."""
     rear_slider_sigma: int = 1
-    """Rear slider assembly mode sigma_s (+1: slider outboard of the pin) (SPEC §3)."""
-    front_finger_m: tuple[float, float] = (-0.0045, 0.0308)
+    """Rear slider assembly mode sigma_s (+1: the slider is outboard of the pin) (SPEC §3)."""
+    front_finger_m: tuple[float, float] = (-0.003, 0.049)
     """Rigid finger on the front slider {4} to the membrane corner {5}, (dx, d_outboard), m (our design)."""
-    rear_finger_m: tuple[float, float] = (0.0583, 0.0713)
+    rear_finger_m: tuple[float, float] = (0.057, 0.083)
     """Rigid finger on the rear slider {7} to the membrane corner {6}, (dx, d_outboard), m (our design)."""
-    front_root_m: float = 0.0504
+    front_root_m: float = 0.054
     """{1} Membrane root clamp on the front arm, distance from the origin along the arm, m (our design)."""
-    front_hem_m: float = 0.067
+    front_hem_m: float = 0.082
     """{2} Hem anchor on the front arm, distance from the origin along the arm, m (> front_root_m)."""
-    tail_clamp_m: tuple[float, float] = (-0.1199, 0.035)
-    """{9} Tail clamp on the body's side (x, outboard), m (our design)."""
-    side_clamp_m: tuple[float, float] = (0.0037, 0.035)
+    tail_clamp_m: tuple[float, float] = (-0.081, 0.035)
+    """{9} Tail clamp at the rear corner of the 70 mm wide body (x, outboard), m (our design)."""
+    side_clamp_m: tuple[float, float] = (0.016, 0.035)
     """{10} Side clamp on the body's side (x, outboard), m (our design)."""
     membrane_z_m: float = 0.0
-    """Membrane plane z_b, m: in the arm plane, through the folded CoG (our assumption)."""
+    """Membrane plane z_b, m: in the arm plane through the folded CoG (our assumption)."""
 
     def __post_init__(self) -> None:
         if not self.servo_open_deg > self.servo_folded_deg:
             raise ConfigError("wing.servo_open_deg must exceed wing.servo_folded_deg; swap or widen them")
-        for name in ("r1_m", "r2_m", "r3_m", "r4_m", "front_crank_m", "front_rod_m", "rear_crank_m", "rear_rod_m"):
+        lengths = ("r1_m", "r2_m", "r3_m", "r4_m", "front_crank_m", "front_rod_m", "rear_crank_m", "rear_rod_m")
+        for name in lengths:
             _positive(f"wing.{name}", getattr(self, name))
         for name in ("fourbar_sigma", "front_slider_sigma", "rear_slider_sigma"):
             if getattr(self, name) not in (-1, 1):
                 raise ConfigError(f"wing.{name} must be +1 or -1 (assembly mode), got {getattr(self, name)!r}")
         if not 0 < self.front_root_m < self.front_hem_m:
-            raise ConfigError("wing needs 0 < front_root_m < front_hem_m (clamps {1}, {2} along the front arm)")
+            raise ConfigError("wing needs 0 < front_root_m < front_hem_m ({1} and {2} along the front arm)")
 
     @property
     def servo_range_rad(self) -> float:
@@ -207,17 +209,18 @@ class WingGeometry:
     def rocker_pivot_m(self) -> tuple[float, float]:
         """{12} Rocker pivot = servo shaft + r1 along the ground link, (x, outboard), m."""
         psi = math.radians(self.ground_link_deg)
-        return (self.servo_shaft_m[0] + self.r1_m * math.cos(psi), self.servo_shaft_m[1] + self.r1_m * math.sin(psi))
+        x, y = self.servo_shaft_m
+        return (x + self.r1_m * math.cos(psi), y + self.r1_m * math.sin(psi))
 
     @property
     def front_offset_m(self) -> float:
-        """RRRP offset e of the front arm from the servo shaft, m (signed, along the arm's left normal)."""
+        """RRRP offset e of the front arm from the servo shaft, m (signed, along the arm turned +90 deg)."""
         a = self.front_axis_rad
         return -(-math.sin(a) * self.servo_shaft_m[0] + math.cos(a) * self.servo_shaft_m[1])
 
     @property
     def rear_offset_m(self) -> float:
-        """RRRP offset e of the rear arm from the rocker pivot, m (signed, along the arm's left normal)."""
+        """RRRP offset e of the rear arm from the rocker pivot, m (signed, along the arm turned +90 deg)."""
         a = self.rear_axis_rad
         x, y = self.rocker_pivot_m
         return -(-math.sin(a) * x + math.cos(a) * y)

@@ -66,6 +66,20 @@ def schedule_wings(schedule: np.ndarray, env: FlySquirrelVecEnv) -> WingControll
     return ctrl
 
 
+def policy_wings(policy, env: FlySquirrelVecEnv) -> WingController:
+    """Closed loop: a policy maps the stacked observation (N, history, 12) -> action (N,) in [0, 1].
+
+    The policy sees its own previous actions (a_{t-1} is part of s_t), as at deployment.
+    """
+    history = env.cfg.history
+
+    def ctrl(obs: Tensor, step: Tensor) -> Tensor:
+        with torch.inference_mode():
+            return policy.act(obs.reshape(env.num_envs, history, -1)).reshape(env.num_envs).to(env.dtype)
+
+    return ctrl
+
+
 def fly_episode(
     env: FlySquirrelVecEnv, wings: WingController, *, seed: int | None = None, record: bool = True
 ) -> tuple[dict[str, np.ndarray], FlightLog | None]:
@@ -81,6 +95,9 @@ def fly_episode(
     sat_count = torch.zeros(n, device=env.device, dtype=env.dtype)
     sq_err = torch.zeros(n, device=env.device, dtype=env.dtype)
     n_steps = torch.zeros(n, device=env.device, dtype=env.dtype)
+    step_b = env.model.step_b[env.fs.dur_idx]
+    accel_action_sum = torch.zeros(n, device=env.device, dtype=env.dtype)
+    first_open = torch.full((n,), -1, dtype=torch.long, device=env.device)  # first step with a_t >= 0.5
     frames: list[dict[str, Tensor]] = []
     if record:
         frames.append(_frame(env, env.fs))
@@ -89,6 +106,9 @@ def fly_episode(
         action = wings(obs, step_now).reshape(n)
         obs, _, term, trunc, info = env.step(action)
         alive = (~done).to(env.dtype)
+        a = action.clamp(0.0, 1.0)
+        accel_action_sum += a * alive * (step_now < step_b).to(env.dtype)
+        first_open = torch.where((first_open < 0) & (a >= 0.5) & ~done, step_now, first_open)
         sat_count += env.last_saturated.to(env.dtype) * alive
         n_steps += alive
         if record:
@@ -110,6 +130,11 @@ def fly_episode(
     out["saturation_fraction"] = (sat_count / n_steps).cpu().numpy()
     out["pitch_rmse_deg"] = np.degrees(torch.sqrt(sq_err / n_steps).cpu().numpy())
     out["t_B"] = np.array([env.model.times[int(i)].t_b for i in env.fs.dur_idx.cpu()])
+    out["mean_action_accel"] = (accel_action_sum / step_b.to(env.dtype)).cpu().numpy()
+    # opening time relative to t_B (s): first a_t >= 0.5; NaN when the wings never open
+    opened = first_open.cpu().numpy()
+    t_open = np.where(opened >= 0, opened * env.model.dt_s, np.nan)
+    out["opening_time_rel_b_s"] = t_open - out["t_B"]
     return out, (_stack(frames, env.model.dt_s) if record else None)
 
 

@@ -22,6 +22,7 @@ from flysquirrel.sim.wing import (
     membrane_polygon,
     membrane_table,
     polygon_area_centroid,
+    polygon_is_simple,
     slider_position,
     switch_opening,
     validate_geometry,
@@ -156,6 +157,12 @@ def test_shoelace_batched_over_leading_dims():
     assert torch.allclose(cen[0], 0.5 * scales[:, None].expand(3, 2))
 
 
+def test_polygon_is_simple():
+    sq = torch.tensor([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    bowtie = torch.tensor([[0.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]])  # edges 0-1 and 2-3 cross
+    assert polygon_is_simple(torch.stack((sq, bowtie))).tolist() == [True, False]
+
+
 # ---------------------------------------------------------------- the designed wing
 
 
@@ -232,9 +239,7 @@ def test_points_on_arms_and_fixed_points_fixed():
     assert torch.allclose(
         (pts[:, 3] - pts[:, 2]).norm(dim=-1), torch.full((11,), GEOM.front_rod_m, dtype=torch.float64)
     )
-    assert torch.allclose(
-        (pts[:, 6] - pts[:, 7]).norm(dim=-1), torch.full((11,), GEOM.rear_rod_m, dtype=torch.float64)
-    )
+    assert torch.allclose((pts[:, 6] - pts[:, 7]).norm(dim=-1), torch.full((11,), GEOM.rear_rod_m, dtype=torch.float64))
 
 
 def test_batched_equals_one_by_one():
@@ -271,6 +276,12 @@ def test_validate_geometry_rejects_impossible_chain():
     short_rod = dataclasses.replace(GEOM, rear_rod_m=0.01)
     with pytest.raises(ConfigError, match="slider linkage cannot assemble"):
         validate_geometry(short_rod)
+
+
+def test_validate_geometry_rejects_crossing_membrane():
+    # a tail clamp ahead of the side clamp folds the boundary {8} -> {9} -> {10} over itself
+    with pytest.raises(ConfigError, match="crosses itself"):
+        validate_geometry(dataclasses.replace(GEOM, tail_clamp_m=(0.03, 0.035)))
 
 
 def test_config_rejects_bad_modes():

@@ -10,7 +10,7 @@ import numpy as np
 
 from flysquirrel.errors import DataError
 
-WING_MODES = "folded, open, after-b, schedule:FILE"
+WING_MODES = "folded, open, after-b, schedule:FILE, policy:PATH"
 
 
 @dataclass(frozen=True)
@@ -21,7 +21,8 @@ class FlyArgs:
     """Reference duration T, s (paper: 2.0, 2.3, 2.6)."""
     wings: str = "folded"
     """Wing controller: folded | open | after-b | schedule:FILE (CSV with an `action` column or .npy,
-    one value in [0, 1] per 240 Hz control step)."""
+    one value in [0, 1] per 240 Hz control step) | policy:PATH (a pretrained base policy, `model.pt`,
+    flown closed loop)."""
     num_envs: int = 1
     """Number of drones flown in parallel."""
     seed: int = 0
@@ -75,11 +76,11 @@ def run(args: FlyArgs) -> int:
     from flysquirrel.config import FlightConfig, TrajectoryConfig
     from flysquirrel.env import EnvConfig, FlySquirrelVecEnv
     from flysquirrel.io import write_json
-    from flysquirrel.rollout import fixed_wings, fly_episode, schedule_wings
+    from flysquirrel.rollout import fixed_wings, fly_episode, policy_wings, schedule_wings
 
     TrajectoryConfig(duration_s=args.duration)  # validates T > 0 before anything runs
     mode = args.wings
-    if not (mode in ("folded", "open", "after-b") or mode.startswith("schedule:")):
+    if not (mode in ("folded", "open", "after-b") or mode.startswith(("schedule:", "policy:"))):
         raise DataError(f"unknown --wings {mode!r}; use one of {WING_MODES}")
     flight = FlightConfig()
     env = FlySquirrelVecEnv(
@@ -91,6 +92,11 @@ def run(args: FlyArgs) -> int:
         sched = load_schedule(Path(mode.split(":", 1)[1]), int(env.model.num_steps[0]))
         wings = schedule_wings(sched, env)
         label = "schedule"
+    elif mode.startswith("policy:"):
+        from flysquirrel.learn.vae import load_base_policy
+
+        wings = policy_wings(load_base_policy(Path(mode.split(":", 1)[1])), env)
+        label = "policy"
     else:
         wings = fixed_wings(mode, env)
         label = mode
@@ -120,9 +126,10 @@ def run(args: FlyArgs) -> int:
 def summarize(metrics: dict[str, np.ndarray], *, duration: float, wings: str) -> dict:
     """Means over envs, plus per-env lists when N > 1."""
     out: dict = {"duration_s": duration, "wings": wings, "num_envs": int(metrics["v_B"].shape[0])}
-    keys = ("v_B", "v_E", "decreased_velocity", "t_B", "saturation_fraction", "pitch_rmse_deg")
+    keys = ("v_B", "v_E", "decreased_velocity", "t_B", "saturation_fraction", "pitch_rmse_deg",
+            "mean_action_accel", "opening_time_rel_b_s")
     for k in keys:
-        out[k] = float(np.mean(metrics[k]))
+        out[k] = float(np.mean(metrics[k]))  # NaN opening time: the wings never opened
     if out["num_envs"] > 1:
         out["std"] = {k: float(np.std(metrics[k])) for k in keys}
         out["per_env"] = {k: [float(x) for x in metrics[k]] for k in keys}
@@ -145,9 +152,11 @@ def print_table(result: dict) -> None:
         "t_B": "s",
         "saturation_fraction": "",
         "pitch_rmse_deg": "deg",
+        "mean_action_accel": "",
+        "opening_time_rel_b_s": "s",
     }
     for k, u in units.items():
-        table.add_row(f"{k} {u}".strip(), f"{result[k]:.4f}")
+        table.add_row(f"{k} [{u}]" if u else k, f"{result[k]:.4f}")
     if "figure" in result:
         table.caption = result["figure"]
     Console().print(table)

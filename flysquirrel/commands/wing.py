@@ -56,9 +56,7 @@ def _rows(geom: WingGeometry, openings: int) -> list[dict]:
 
 
 def _print_table(rows: list[dict], switch: float | None, geom: WingGeometry) -> None:
-    print(
-        f"{'opening':>7} {'servo_deg':>9} {'wing_cm2':>8} {'total_cm2':>9} {'cx_mm':>7} {'cy_mm':>6} {'vertices':>8}"
-    )
+    print(f"{'opening':>7} {'servo_deg':>9} {'wing_cm2':>8} {'total_cm2':>9} {'cx_mm':>7} {'cy_mm':>6} {'vertices':>8}")
     for r in rows:
         print(
             f"{r['opening']:7.3f} {r['servo_deg']:9.2f} {r['area_each_wing_m2'] * 1e4:8.1f} {r['area_m2'] * 1e4:9.1f} "
@@ -74,92 +72,93 @@ def _print_table(rows: list[dict], switch: float | None, geom: WingGeometry) -> 
         )
 
 
-def _draw_panel(ax, geom: WingGeometry, opening: float, *, numbered: bool) -> None:
+def _draw_panel(ax, geom: WingGeometry, opening: float, *, numbered: bool, zoom: bool = False) -> None:
+    """Top view at one opening: horizontal = y_b (right), vertical = x_b (forward)."""
+    import numpy as np
     import torch
 
-    from flysquirrel.sim.wing import _chain, _to_body_left, membrane_polygon, servo_angle_rad, wing_points
+    from flysquirrel.sim.wing import fourbar_pins, membrane_polygon, servo_angle_rad, wing_points
 
-    # plot coordinates: horizontal = y_b (right), vertical = x_b (forward): a top view
     env_l, env_w = geom.envelope_m
     ax.add_patch(_rect(-env_w / 2, -env_l / 2, env_w, env_l, ls="--", ec="0.5", fc="none", lw=0.8))
-    ax.add_patch(
-        _rect(-BODY_HALF_M[1], -BODY_HALF_M[0], 2 * BODY_HALF_M[1], 2 * BODY_HALF_M[0], ec="k", fc="0.85")
-    )
+    hl, hw = BODY_HALF_M
+    ax.add_patch(_rect(-hw, -hl, 2 * hw, 2 * hl, ec="k", fc="0.85", zorder=1))
     for mx, my in (geom.front_motor_m, geom.rear_motor_m):
-        for side in (-1.0, 1.0):
-            ax.plot([0.0, side * my], [0.0, mx], color="k", lw=3.0, solid_capstyle="round", zorder=2)
-            ax.add_patch(_circle((side * my, mx), PROP_RADIUS_M, ec="0.4", fc="0.93", lw=0.8, zorder=1))
-            ax.add_patch(_circle((side * my, mx), 0.012, ec="k", fc="0.3", zorder=3))
+        for sy in (-1.0, 1.0):
+            ax.plot([0.0, sy * my], [0.0, mx], color="k", lw=3.0, solid_capstyle="round", zorder=2)
+            ax.add_patch(_circle((sy * my, mx), PROP_RADIUS_M, ec="0.4", fc="0.93", lw=0.8, zorder=0))
+            ax.add_patch(_circle((sy * my, mx), 0.012, ec="k", fc="0.3", zorder=3))
     a = torch.tensor([opening], dtype=torch.float64)
-    pts = wing_points(geom, a)[0]  # (12, 2) left wing, body x, y
-    poly = membrane_polygon(pts)
-    c = {k: _to_body_left(v)[0] for k, v in _chain(geom, a).items() if v.dim() == 2}
-    for side in (1.0, -1.0):  # left wing, then its mirror
-        sy = -1.0 if side < 0 else 1.0  # right wing: y -> -y
-
-        def xy(p, sy=sy):
-            return [float(p[1]) * sy], [float(p[0])]
-
-        ax.fill(
-            [float(p[1]) * sy for p in poly],
-            [float(p[0]) for p in poly],
-            color="C0",
-            alpha=0.35,
-            lw=0,
-            zorder=4,
-        )
-        ax.plot(
-            [float(p[1]) * sy for p in poly] + [float(poly[0, 1]) * sy],
-            [float(p[0]) for p in poly] + [float(poly[0, 0])],
-            color="C0",
-            lw=1.0,
-            zorder=5,
-        )
-        links = (
-            (pts[10], c["crank_pin"], c["rocker_pin"], pts[11]),  # 4-bar: crank r2, coupler r3, rocker r4
-            (pts[10], pts[2], pts[3], pts[4]),  # horn arm 2, front rod, front finger
-            (pts[11], pts[7], pts[6], pts[5]),  # rocker output arm, rear rod, rear finger
-        )
-        for color, chain in zip(("C2", "C3", "C1"), links, strict=True):
-            ax.plot(
-                [float(p[1]) * sy for p in chain],
-                [float(p[0]) for p in chain],
-                color=color,
-                lw=1.6,
-                marker="o",
-                ms=2.5,
-                zorder=6,
-            )
-    if numbered:
-        for k in range(pts.shape[0]):
-            ax.annotate(
-                str(k + 1),
-                (float(pts[k, 1]), float(pts[k, 0])),
-                fontsize=7,
-                color="k",
-                zorder=8,
-                xytext=(3, 2),
-                textcoords="offset points",
-            )
-    area = 2.0 * _area(poly)
-    servo = math.degrees(float(servo_angle_rad(geom, opening)))
-    ax.set_title(
-        f"a = {opening:.2f}, servo {servo:.0f}°: {area * 1e4:.0f} cm², {poly.shape[0]}-gon", fontsize=9
+    pts_t = wing_points(geom, a)[0]  # (12, 2) left wing, body x, y
+    pts = pts_t.numpy()
+    poly = membrane_polygon(pts_t).numpy()
+    crank_pin, rocker_pin = (p[0].numpy() for p in fourbar_pins(geom, a))
+    chains = (
+        ("C2", np.stack((pts[10], crank_pin, rocker_pin, pts[11]))),  # 4-bar: crank r2, coupler r3, rocker r4
+        ("C3", pts[[10, 2, 3, 4]]),  # horn arm 2, front rod, front finger
+        ("C1", pts[[11, 7, 6, 5]]),  # rocker output arm, rear rod, rear finger
     )
+    for sy in (1.0,) if zoom else (1.0, -1.0):  # left wing, then its mirror (right wing: y -> -y)
+        ax.fill(sy * poly[:, 1], poly[:, 0], color="C0", alpha=0.35, lw=0, zorder=4)
+        ring = np.vstack((poly, poly[:1]))
+        ax.plot(sy * ring[:, 1], ring[:, 0], color="C0", lw=1.0, zorder=5)
+        for color, chain in chains:
+            ax.plot(sy * chain[:, 1], chain[:, 0], color=color, lw=1.6, marker="o", ms=2.5, zorder=6)
+    if numbered:
+        for k, (xy, at) in enumerate(zip(_label_positions(pts, poly.mean(axis=0)), pts, strict=True)):
+            ax.annotate(
+                f"{{{k + 1}}}",
+                (at[1], at[0]),
+                xytext=(xy[1], xy[0]),
+                fontsize=8,
+                ha="center",
+                va="center",
+                zorder=8,
+                arrowprops={"arrowstyle": "-", "lw": 0.4, "color": "0.4"},
+                bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.8},
+            )
+    servo = math.degrees(float(servo_angle_rad(geom, opening)))
     ax.set_aspect("equal")
-    ax.set_xlim(-0.25, 0.25)
-    ax.set_ylim(-0.215, 0.215)
-    ax.set_xticks([-0.2, 0.0, 0.2])
-    ax.set_yticks([-0.15, 0.0, 0.15])
+    if zoom:
+        ax.set_title(f"left wing, points {{1}}..{{12}} (a = {opening:.2f}, {len(poly)}-gon)", fontsize=9)
+        ax.set_xlim(-0.2, 0.005)
+        ax.set_ylim(-0.125, 0.125)
+        ax.set_xticks([-0.15, -0.1, -0.05, 0.0])
+        ax.set_yticks([-0.1, 0.0, 0.1])
+    else:
+        area = 2.0 * _area(poly)
+        ax.set_title(f"a = {opening:.2f}, servo {servo:.0f}°: {area * 1e4:.0f} cm², {len(poly)}-gon", fontsize=9)
+        ax.set_xlim(-0.25, 0.25)
+        ax.set_ylim(-0.215, 0.215)
+        ax.set_xticks([-0.2, 0.0, 0.2])
+        ax.set_yticks([-0.15, 0.0, 0.15])
     ax.tick_params(labelsize=7)
     ax.set_xlabel("y_b [m] (right)", fontsize=7)
     ax.set_ylabel("x_b [m] (forward)", fontsize=7)
 
 
+def _label_positions(pts, mid, *, radius_m: float = 0.016, gap_m: float = 0.019):
+    """Label spots for the numbered points: pushed out from the membrane's middle, then apart from each other."""
+    import numpy as np
+
+    d = pts - mid
+    spots = pts + radius_m * d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    for _ in range(200):  # simple pairwise repulsion until no two labels overlap
+        diff = spots[:, None] - spots[None]  # (12, 12, 2)
+        dist = np.linalg.norm(diff, axis=-1) + np.eye(len(spots))
+        push = np.clip(gap_m - dist, 0.0, None)[..., None] * diff / dist[..., None]
+        if not push.any():
+            break
+        spots = spots + 0.5 * push.sum(axis=1)
+    return spots
+
+
 def _area(poly) -> float:
+    import torch
+
     from flysquirrel.sim.wing import polygon_area_centroid
 
-    return float(polygon_area_centroid(poly)[0])
+    return float(polygon_area_centroid(torch.as_tensor(poly))[0])
 
 
 def _rect(x, y, w, h, **kw):
@@ -181,37 +180,31 @@ def _draw_curves(ax, geom: WingGeometry, rows: list[dict], switch: float | None)
 
     a = torch.linspace(0.0, 1.0, 201, dtype=torch.float64)
     area, centroid, _ = wing_area_centroid(geom, a)
-    ax.plot(a, 2e4 * area, "C0", label="area, both wings")
+    ax.plot(a, 2e4 * area, "C0", label="area, both wings [cm²]")
     ax.plot([r["opening"] for r in rows], [r["area_m2"] * 1e4 for r in rows], "o", color="C0", ms=4)
     ax.set_xlabel("opening a (0 folded, 1 open)", fontsize=8)
-    ax.set_ylabel("membrane area [cm²]", color="C0", fontsize=8)
+    ax.set_ylabel("membrane area, both wings [cm²]", color="C0", fontsize=8)
     twin = ax.twinx()
-    twin.plot(a, 1e3 * centroid[:, 0], "C3", label="centroid x_b")
-    twin.set_ylabel("centroid x_b [mm]", color="C3", fontsize=8)
+    twin.plot(a, 1e3 * centroid[:, 0], "C3", label="centroid x_b [mm]")
+    twin.set_ylabel("membrane centroid x_b [mm]", color="C3", fontsize=8)
     shift = 1e3 * float(centroid[-1, 0] - centroid[0, 0])
+    top = ax.get_xaxis_transform()  # x in data, y in axes fraction
     if switch is not None:
         ax.axvline(switch, color="k", ls="--", lw=0.8)
         ax.text(
-            switch,
-            0.02,
-            f" switch a = {switch:.3f}\n {{1}},{{3}},{{4}} collinear",
-            transform=ax.get_xaxis_transform(),
+            switch - 0.02,
+            0.5,
+            f"switch a = {switch:.3f}: {{1}}, {{3}}, {{4}} collinear",
+            transform=top,
+            rotation=90,
             fontsize=7,
-            va="bottom",
+            ha="right",
+            va="center",
+            bbox={"fc": "white", "ec": "none", "alpha": 0.8, "pad": 1.0},
         )
-        ax.text(
-            switch / 2, 0.95, "decagon", transform=ax.get_xaxis_transform(), ha="center", fontsize=8, va="top"
-        )
-        ax.text(
-            (1 + switch) / 2,
-            0.95,
-            "octagon",
-            transform=ax.get_xaxis_transform(),
-            ha="center",
-            fontsize=8,
-            va="top",
-        )
-    ax.set_title(f"area and centroid (shift {shift:+.1f} mm)", fontsize=9)
+        ax.text(switch / 2, 0.97, "decagon", transform=top, ha="center", fontsize=8, va="top")
+        ax.text((1 + switch) / 2, 0.97, "octagon", transform=top, ha="center", fontsize=8, va="top")
+    ax.set_title(f"area and centroid (centroid shift {shift:+.1f} mm)", fontsize=9)
     ax.tick_params(labelsize=7)
     twin.tick_params(labelsize=7)
     ax.grid(alpha=0.3)
@@ -225,16 +218,15 @@ def _figure(geom: WingGeometry, rows: list[dict], switch: float | None, path: Pa
 
     from flysquirrel.io import atomic_path
 
-    num = len(rows) + 1
-    ncols = min(3, num)
+    num = len(rows) + 2  # zoomed numbered wing, one panel per opening, curves
+    ncols = min(4, num)
     nrows = math.ceil(num / ncols)
-    fig, axes = plt.subplots(
-        nrows, ncols, figsize=(4.3 * ncols, 4.1 * nrows), constrained_layout=True, squeeze=False
-    )
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.3 * ncols, 4.1 * nrows), constrained_layout=True, squeeze=False)
     flat = axes.flatten()
+    _draw_panel(flat[0], geom, 0.0, numbered=True, zoom=True)
     for i, r in enumerate(rows):
-        _draw_panel(flat[i], geom, r["opening"], numbered=(i == 0))
-    _draw_curves(flat[len(rows)], geom, rows, switch)
+        _draw_panel(flat[i + 1], geom, r["opening"], numbered=False)
+    _draw_curves(flat[len(rows) + 1], geom, rows, switch)
     for ax in flat[num:]:
         ax.set_visible(False)
     fig.suptitle(
@@ -253,9 +245,7 @@ def run(args: WingArgs, *, geom: WingGeometry | None = None) -> int:
     if args.openings < 2:
         raise ConfigError(f"--openings must be >= 2 (folded and open at least), got {args.openings}")
     if args.out is not None and args.out.exists() and not args.out.is_dir():
-        raise UserError(
-            f"--out {args.out} is a file; pass a folder (the figure is written as <out>/wing.png)"
-        )
+        raise UserError(f"--out {args.out} is a file; pass a folder (the figure is written as <out>/wing.png)")
     geom = WingGeometry() if geom is None else geom
     validate_geometry(geom)
     path = (Path(".") if args.out is None else Path(args.out)) / "wing.png"

@@ -1,4 +1,4 @@
-"""Wing mechanism (paper §II-C, SPEC §3): servo -> 4-bar RRRR -> RRRP sliders -> membrane polygon -> area, centroid.
+"""Wing mechanism (paper §II-C, SPEC §3): servo -> 4-bar RRRR -> RRRP sliders -> membrane -> area, centroid.
 
 The paper gives the equations but no dimensions; the geometry in `WingGeometry` is our design inside the
 393.5 x 460.38 mm envelope and `flysquirrel wing` draws it. Everything here runs once, when the simulator is
@@ -9,9 +9,10 @@ wing frame W: x_w = x_b (forward), y_w = -y_b (outboard, so the config holds pos
 turn from x_w towards y_w. The front arm runs from the origin (folded CoG) to the front-left motor, the
 rear arm to the rear-left motor. One servo with a two-armed horn drives both sliders:
 
-- servo shaft {11} (fixed). Horn arm 1 is the crank r2 of a 4-bar RRRR whose ground link r1 runs from {11}
-  to the rocker pivot {12} (fixed, behind the rear arm); coupler r3, rocker r4. The servo angle theta_0 is
-  the crank angle from the ground link, the rocker angle theta_B follows from Freudenstein (Eq. 1-2).
+- servo shaft {11} (fixed, on the front arm). Horn arm 1 is the crank r2 of a 4-bar RRRR whose ground link
+  r1 runs from {11} to the rocker pivot {12} (fixed, on the body behind the rear arm's root); coupler r3,
+  rocker r4. The servo angle theta_0 is the crank angle from the ground link; the rocker angle theta_B
+  follows from Freudenstein (Eq. 1-2).
 - rear RRRP: an output arm of the rocker (length l_a, fixed offset angle on the rocker) ends at the pin {8};
   a rod l_c from {8} drives the rear slider {7} along the rear arm: s(theta) (SPEC §3).
 - front RRRP: horn arm 2 (the front crank, fixed offset angle on the horn) ends at the pin {3}; a rod from
@@ -103,9 +104,7 @@ def coupler_angle(
     )
 
 
-def slider_position(
-    theta_rad: Tensor | float, *, crank_m: float, rod_m: float, offset_m: float, sigma: int
-) -> Tensor:
+def slider_position(theta_rad: Tensor | float, *, crank_m: float, rod_m: float, offset_m: float, sigma: int) -> Tensor:
     """Slider position s of an RRRP chain, m (SPEC §3): s = l_a cos(theta) + sigma sqrt(l_c^2 - (l_a sin(theta) - e)^2).
 
     Frame: origin at the crank pivot, x along the slider axis, the axis at y = offset_m (e); theta is the
@@ -207,14 +206,14 @@ def wing_points(geom: WingGeometry, opening: Tensor | float) -> Tensor:
     n = c["theta0"].shape[0]
     like = c["theta0"]
 
-    def fixed(xy: tuple[float, float]) -> Tensor:
+    def fixed(xy: tuple[float, float]) -> Tensor:  # (N, 2)
         return _vec(xy, like).expand(n, 2)
 
     u_f, _ = _axis(geom.front_axis_rad, like)
     pts_w = torch.stack(
         (
-            (geom.front_root_m * u_f).expand(n, 2),  # {1}
-            (geom.front_hem_m * u_f).expand(n, 2),  # {2}
+            (geom.front_root_m * u_f).expand(n, 2),  # {1}, on the front arm
+            (geom.front_hem_m * u_f).expand(n, 2),  # {2}, on the front arm
             c["front_pin"],  # {3}
             c["front_slider"],  # {4}
             c["front_slider"] + _vec(geom.front_finger_m, like),  # {5}
@@ -229,6 +228,12 @@ def wing_points(geom: WingGeometry, opening: Tensor | float) -> Tensor:
         dim=1,
     )
     return _to_body_left(pts_w)
+
+
+def fourbar_pins(geom: WingGeometry, opening: Tensor | float) -> tuple[Tensor, Tensor]:
+    """Crank pin and rocker pin of the LEFT wing's 4-bar, body FRD (x, y), m: (N,) -> (N, 2), (N, 2)."""
+    c = _chain(geom, _as_tensor(opening))
+    return _to_body_left(c["crank_pin"]), _to_body_left(c["rocker_pin"])
 
 
 def _cross2(a: Tensor, b: Tensor) -> Tensor:
@@ -254,17 +259,15 @@ def is_decagon(points: Tensor) -> Tensor:
 def membrane_polygon(points: Tensor) -> Tensor:
     """Ordered membrane boundary for one opening: (12, 2) -> (10, 2) decagon or (8, 2) octagon."""
     if points.shape != (NUM_POINTS, 2):
-        raise ValueError(
-            f"membrane_polygon takes the (12, 2) points of one opening, got {tuple(points.shape)}"
-        )
+        raise ValueError(f"membrane_polygon takes the (12, 2) points of one opening, got {tuple(points.shape)}")
     return points[list(DECAGON if bool(is_decagon(points)) else OCTAGON)]
 
 
 def polygon_area_centroid(xy: Tensor) -> tuple[Tensor, Tensor]:
-    """Area (shoelace, Eq. 3) and area centroid of simple polygons, batched: (..., K, 2) -> (...), (..., 2).
+    """Area (shoelace, Eq. 3) and centroid of simple polygons, batched: (..., K, 2) -> (...), (..., 2).
 
-    A = 1/2 |sum_i (x_i y_{i+1} - x_{i+1} y_i)|, C = 1/(6 A_s) sum_i (p_i + p_{i+1}) (x_i y_{i+1} - x_{i+1} y_i)
-    with A_s the signed area, so either vertex order gives the same centroid.
+    A = 1/2 |sum_i c_i| with c_i = x_i y_{i+1} - x_{i+1} y_i, and C = sum_i (p_i + p_{i+1}) c_i / (6 A_s)
+    with A_s = sum_i c_i / 2 the signed area, so either vertex order gives the same centroid.
     """
     x, y = xy[..., 0], xy[..., 1]
     x1, y1 = torch.roll(x, -1, dims=-1), torch.roll(y, -1, dims=-1)
@@ -287,8 +290,23 @@ def wing_area_centroid(geom: WingGeometry, opening: Tensor | float) -> tuple[Ten
     return area, centroid, vertices
 
 
+def polygon_is_simple(xy: Tensor) -> Tensor:
+    """True where no two non-adjacent edges of the closed polygon cross: (..., K, 2) -> (...) bool."""
+    k = xy.shape[-2]
+    a, b = xy, torch.roll(xy, -1, dims=-2)  # edge i runs a_i -> b_i
+    a1, b1, a2, b2 = a[..., :, None, :], b[..., :, None, :], a[..., None, :, :], b[..., None, :, :]
+    # proper crossing: each edge's ends lie strictly on both sides of the other's line
+    d1, d2 = _cross2(b1 - a1, a2 - a1), _cross2(b1 - a1, b2 - a1)
+    d3, d4 = _cross2(b2 - a2, a1 - a2), _cross2(b2 - a2, b1 - a2)
+    hit = (d1 * d2 < 0) & (d3 * d4 < 0)  # (..., K, K)
+    i = torch.arange(k)
+    gap = (i[None, :] - i[:, None]) % k
+    hit = hit & (gap > 1) & (gap < k - 1)  # neighbours share a vertex
+    return ~hit.flatten(-2).any(-1)
+
+
 def switch_opening(geom: WingGeometry, *, num: int = 201, iters: int = 60) -> float | None:
-    """Opening in [0, 1] where {1}, {3}, {4} are collinear (decagon -> octagon), by bisection; None if none."""
+    """Opening in [0, 1] where {1}, {3}, {4} get collinear (decagon -> octagon), by bisection; None if none."""
     grid = torch.linspace(0.0, 1.0, num, dtype=torch.float64)
     f = collinearity_134(wing_points(geom, grid))
     change = torch.nonzero((f[:-1] > 0) & (f[1:] <= 0)).flatten()
@@ -305,8 +323,8 @@ def switch_opening(geom: WingGeometry, *, num: int = 201, iters: int = 60) -> fl
 
 
 def validate_geometry(geom: WingGeometry, *, num: int = 361) -> None:
-    """Sweep the servo range; raise ConfigError if the chain cannot assemble, a slider leaves its arm or a
-    point leaves the envelope anywhere in it."""
+    """Sweep the servo range; raise ConfigError if anywhere in it the chain cannot assemble, a slider leaves
+    its arm, a point leaves the envelope or the membrane polygon crosses itself."""
     grid = torch.linspace(0.0, 1.0, num, dtype=torch.float64)
     c = _chain(geom, grid)  # raises where a linkage cannot assemble
     for name, axial, arm in (
@@ -317,7 +335,7 @@ def validate_geometry(geom: WingGeometry, *, num: int = 361) -> None:
         if bool(off.any()):
             a = float(grid[off][0])
             raise ConfigError(
-                f"the {name} slider leaves its arm at opening {a:.3f} (axial {float(axial[off][0]):.4f} m, arm "
+                f"the {name} slider leaves its arm at opening {a:.3f} (at {float(axial[off][0]):.4f} m, arm "
                 f"{arm:.4f} m); fix: change wing.{name}_rod_m or wing.{name}_crank_m"
             )
     pts = wing_points(geom, grid)
@@ -325,9 +343,18 @@ def validate_geometry(geom: WingGeometry, *, num: int = 361) -> None:
     out = (pts[..., 0].abs() > half_l) | (pts[..., 1].abs() > half_w)  # (num, 12)
     if bool(out.any()):
         i, k = (int(v) for v in torch.nonzero(out)[0])
+        length_mm, width_mm = (1e3 * v for v in geom.envelope_m)
         raise ConfigError(
-            f"wing point {{{k + 1}}} leaves the {geom.envelope_m[0] * 1e3:.1f} x {geom.envelope_m[1] * 1e3:.2f} mm "
-            f"envelope at opening {float(grid[i]):.3f}; fix: shorten the fingers, rods or cranks in wing.*"
+            f"wing point {{{k + 1}}} leaves the {length_mm:.1f} x {width_mm:.2f} mm envelope at opening "
+            f"{float(grid[i]):.3f}; fix: shorten the fingers, rods or cranks in wing.*"
+        )
+    dec = is_decagon(pts)
+    simple = torch.where(dec, polygon_is_simple(pts[:, list(DECAGON)]), polygon_is_simple(pts[:, list(OCTAGON)]))
+    if not bool(simple.all()):
+        a = float(grid[~simple][0])
+        raise ConfigError(
+            f"the membrane polygon crosses itself at opening {a:.3f}; fix: move the clamps "
+            "(wing.tail_clamp_m, side_clamp_m) or the fingers so the boundary {1}..{10} stays simple"
         )
 
 
@@ -343,9 +370,7 @@ class MembraneTable:
     centroid_b_m: Tensor  # (M, 3) area centroid of both wings together, body FRD, m (y = 0)
 
 
-def membrane_table(
-    geom: WingGeometry, num: int = 101, *, dtype: torch.dtype = torch.float64
-) -> MembraneTable:
+def membrane_table(geom: WingGeometry, num: int = 101, *, dtype: torch.dtype = torch.float64) -> MembraneTable:
     """Tabulate both wings' membrane area and centroid at `num` uniform openings in [0, 1].
 
     Validates the geometry first (ConfigError if it cannot assemble). The right wing mirrors the left in y,
@@ -356,16 +381,15 @@ def membrane_table(
     validate_geometry(geom)
     opening = torch.linspace(0.0, 1.0, num, dtype=torch.float64)
     area, centroid, _ = wing_area_centroid(geom, opening)
-    centroid_b = torch.stack(
-        (centroid[:, 0], torch.zeros_like(area), torch.full_like(area, geom.membrane_z_m)), dim=-1
-    )
-    return MembraneTable(
-        opening=opening.to(dtype), area_m2=(2.0 * area).to(dtype), centroid_b_m=centroid_b.to(dtype)
-    )
+    centroid_b = torch.stack((centroid[:, 0], torch.zeros_like(area), torch.full_like(area, geom.membrane_z_m)), dim=-1)
+    return MembraneTable(opening=opening.to(dtype), area_m2=(2.0 * area).to(dtype), centroid_b_m=centroid_b.to(dtype))
 
 
 def interp_table(table: MembraneTable, opening: Tensor) -> tuple[Tensor, Tensor]:
-    """Linear interpolation of the table, opening clamped to [0, 1]: (N,) -> area (N,) m^2, centroid (N, 3) m."""
+    """Linear interpolation, opening clamped to [0, 1]: (N,) -> area (N,) m^2, centroid (N, 3) m.
+
+    The table must be on the opening's device; the result has the table's dtype.
+    """
     m = table.opening.shape[0]
     x = opening.clamp(0.0, 1.0) * (m - 1)  # uniform grid: index space
     i0 = x.floor().long().clamp(max=m - 2)
