@@ -47,15 +47,15 @@ class VehicleConfig:
     """J_R: inertia of one rotor with its propeller, kg m^2 (estimate; gyroscopic term is small)."""
     rotor_speed_max_rad_s: float = 3600.0
     """Rotor speed at maximum thrust, rad/s (3000 KV on 4S, loaded; sets Omega = w_max sqrt(F/F_max))."""
-    thrust_max_n: float = 3.305
+    thrust_max_n: float = 3.336
     """Maximum thrust of one motor, N (calibrated to Table III by `flysquirrel calibrate`; SPEC §8)."""
     thrust_min_ratio: float = 0.05
     """Minimum thrust of one motor as a fraction of the maximum (ESCs keep spinning; SPEC §2)."""
-    motor_tau_s: float = 0.03204
+    motor_tau_s: float = 0.03442
     """First-order lag time constant of thrust, s (calibrated by `flysquirrel calibrate`; SPEC §2, §8)."""
-    body_drag_cda_m2: float = 1.53e-05
-    """C_d A of the fuselage, m^2 (calibrated by `flysquirrel calibrate`: the fit drives it from the
-    SPEC's 0.01 to ~0; the folded membranes' flat-plate drag remains, see docs/calibration.md)."""
+    body_drag_cda_m2: float = 0.002895
+    """C_d A of the fuselage, m^2 (calibrated by `flysquirrel calibrate`, from the SPEC's 0.01 down;
+    the folded membranes add their own flat-plate drag, see docs/calibration.md)."""
     wing_cog_shift_m: float = 0.0276
     """Rearward shift of the membranes' own CoG when fully open, m (paper). The vehicle CoG moves
     by wing_mass/mass times this."""
@@ -232,7 +232,7 @@ class AeroConfig:
 
     air_density_kg_m3: float = 1.23
     """rho, kg/m^3 (paper)."""
-    area_factor: float = 0.09927
+    area_factor: float = 0.1038
     """Effective-area factor on the membrane area; flat-plate theory over-predicts this membrane's
     force (arXiv 2504.09609). Calibrated by `flysquirrel calibrate`."""
     coef_scale_range: tuple[float, float] = (0.5, 1.5)
