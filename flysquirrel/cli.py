@@ -12,7 +12,7 @@ from typing import Annotated, Union
 
 import tyro
 
-from flysquirrel.commands import bench, calibrate, demos, demos_import, fly, reproduce, wing
+from flysquirrel.commands import bench, calibrate, demos, demos_import, fly, pretrain, reproduce, wing
 from flysquirrel.errors import UserError
 
 # (command path, args dataclass, runner); a two-word path is a nested subcommand.
@@ -25,6 +25,7 @@ COMMANDS = [
     (("demos", "import"), demos_import.ImportArgs, demos_import.run),
     (("demos", "augment"), demos.AugmentArgs, demos.run_augment),
     (("demos", "show"), demos.ShowArgs, demos.run_show),
+    (("pretrain",), pretrain.PretrainArgs, pretrain.run),
     (("reproduce",), reproduce.ReproduceArgs, reproduce.run),
 ]
 

@@ -6,6 +6,7 @@ import csv
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -24,7 +25,14 @@ from flysquirrel.learn.dataset import (
     write_demos,
     write_synthetic_demos,
 )
-from flysquirrel.learn.pretrain import PRESETS, PretrainConfig, epoch_batches, learning_rate, pretrain
+from flysquirrel.learn.pretrain import (
+    PRESETS,
+    PretrainConfig,
+    epoch_batches,
+    learning_rate,
+    pretrain,
+    training_batch,
+)
 from flysquirrel.learn.vae import load_base_policy
 
 
@@ -175,6 +183,33 @@ def test_epoch_batches(smoke_file):
     assert sorted(len(b) for b in by_flight) == [3 * 250] * 2 + [3 * 601] * 2
 
 
+def test_training_batch_noise_and_onset_weights(tmp_path):
+    # one trajectory of 5 steps, actions linspace(0, 1, 5) = 0, .25, .5, .75, 1; a_{t-1} column (11) of
+    # state row t is base + t + 0.11 (the _trajectory pattern), so give it the real a_{t-1} first
+    tr = _trajectory("T2.0_f1", 0, 5, 0.0)
+    state = tr.state.copy()
+    state[:, -1] = np.concatenate(([0.0], tr.action[:-1]))  # a_{-1} := a_0
+    _write(tmp_path / "d.h5", [dataclasses.replace(tr, state=state)])
+    ds = load_windows(tmp_path / "d.h5")
+    idx = torch.arange(5)
+    x, a, w = training_batch(ds, idx, PretrainConfig())
+    assert torch.equal(x, ds.windows) and w is None
+    # |a_t - a_{t-1}| = 0, .25, .25, .25, .25 -> weights 1, 4, 4, 4, 4 with onset_weight 3
+    _, _, w = training_batch(ds, idx, PretrainConfig(onset_weight=3.0))
+    assert w.tolist() == [1.0, 4.0, 4.0, 4.0, 4.0]
+    torch.manual_seed(0)
+    x, a, w = training_batch(ds, idx, PretrainConfig(prev_action_noise=0.2, onset_weight=3.0))
+    assert w.tolist() == [1.0, 4.0, 4.0, 4.0, 4.0]  # weights from the clean a_{t-1}
+    assert torch.equal(x[..., :-1], ds.windows[..., :-1]) and torch.equal(a, ds.actions)  # only a_{t-1}
+    assert not torch.equal(x[..., -1], ds.windows[..., -1]) and x[..., -1].min() >= 0 and x[..., -1].max() <= 1
+    assert torch.equal(ds.windows[..., -1], torch.from_numpy(state[:, -1])[torch.tensor(
+        [[0, 0, 0], [0, 0, 1], [0, 1, 2], [1, 2, 3], [2, 3, 4]])])  # the data itself stays clean
+    with pytest.raises(ConfigError, match="prev_action_noise"):
+        PretrainConfig(prev_action_noise=-0.1)
+    with pytest.raises(ConfigError, match="kl_reduction"):
+        PretrainConfig(kl_reduction="batch")
+
+
 def _smoke(**kw) -> PretrainConfig:
     return dataclasses.replace(PRESETS["smoke"], **kw)
 
@@ -248,3 +283,10 @@ def test_resume_equals_uninterrupted(smoke_file, tmp_path, monkeypatch):
 def test_bench_pretrain_reports_speeds(smoke_file):
     result = bench_pretrain(smoke_file, steps=2, full_run=False)
     assert result["threads"] == 1 and result["train_windows_per_s"] > 0 and result["act_ms_4096"] > 0
+
+
+def test_args_parse_with_tyro():
+    import tyro
+
+    args = tyro.cli(PretrainArgs, args=["--data", "d.h5", "--out", "runs/p", "--preset", "smoke", "--resume"])
+    assert args == PretrainArgs(data=Path("d.h5"), out=Path("runs/p"), preset="smoke", resume=True)

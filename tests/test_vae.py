@@ -51,6 +51,14 @@ def test_kl_matches_hand_formula():
     loss, mse, kl = vae_loss(out, torch.tensor([0.5, 0.5]), kl_weight=0.1)
     assert mse.item() == pytest.approx(0.05, rel=1e-6)
     assert loss.item() == pytest.approx(0.05 + 0.1 * 1.306853, rel=1e-6)
+    # weights (3, 1): mse = (3 * 0.01 + 1 * 0.09) / 4 = 0.03; 'mean' KL: 1.306853 / batch 2
+    loss, mse, kl = vae_loss(
+        out, torch.tensor([0.5, 0.5]), kl_weight=0.1, weight=torch.tensor([3.0, 1.0]), kl_reduction="mean"
+    )
+    assert mse.item() == pytest.approx(0.03, rel=1e-6) and kl.item() == pytest.approx(1.306853, rel=1e-6)
+    assert loss.item() == pytest.approx(0.03 + 0.1 * 1.306853 / 2, rel=1e-6)
+    with pytest.raises(ConfigError, match="kl_reduction"):
+        vae_loss(out, torch.tensor([0.5, 0.5]), kl_weight=0.1, kl_reduction="batch")
 
 
 def test_sinusoidal_encoding():
@@ -87,11 +95,15 @@ def test_written_out_layers_equal_torch_modules():
     model.train()  # act is the deterministic policy in either mode and leaves the mode alone
     torch.testing.assert_close(model.act(x), ref.clamp(0, 1), atol=1e-5, rtol=0)
     assert model.training
-    # training mode without dropout: the same function, with gradients
+    # training mode without dropout: the same function and the same gradients
     plain = _model(4, dropout=0.0).train()
-    torch.testing.assert_close(
-        plain.decode(plain.encode(x)[0]), plain.reference_forward(x), atol=1e-5, rtol=0
-    )
+    ours, ref = plain.decode(plain.encode(x)[0]), plain.reference_forward(x)
+    torch.testing.assert_close(ours, ref, atol=1e-5, rtol=0)
+    params = list(plain.parameters())
+    grads = [torch.autograd.grad(out.square().sum(), params, allow_unused=True) for out in (ours, ref)]
+    for g_ours, g_ref in zip(*grads, strict=True):
+        if g_ref is not None:  # the sigma token's own path only feeds logvar, unused here
+            torch.testing.assert_close(g_ours, g_ref, atol=1e-4, rtol=1e-4)
 
 
 def test_normalization_is_inside_the_model():

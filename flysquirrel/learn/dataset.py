@@ -423,10 +423,10 @@ def write_synthetic_demos(
     att_noise_rad: float = 0.01745,
     crop_last_duration: bool = True,
 ) -> Path:
-    """A demo file of the real shape (default 9 flights x (1 + 100 copies) = 909 trajectories, 266-601 steps).
+    """A demo file of the real shape (default 9 flights x (1 + 100 copies) = 909 trajectories, 266-673 steps).
 
-    Copy c of flight f adds N(0, pos_noise) to positions and a N(0, att_noise) body rotation vector to
-    attitudes, seeded by (seed, f, c), so files with fewer copies hold the same first copies; velocities
+    Copy c of a flight adds N(0, pos_noise) to positions and a N(0, att_noise) body rotation vector to
+    attitudes, seeded by (seed, flight, c), so files with fewer copies hold the same first copies; velocities
     by central differences. With `crop_last_duration` the longest duration keeps only the part after the
     acceleration phase, as the paper's 2.6 s recordings.
     """

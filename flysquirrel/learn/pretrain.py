@@ -16,10 +16,14 @@ Reproducibility: weights are initialised after torch.manual_seed(seed); epoch e 
 generator seeded by (seed, e); dropout and the reparameterisation noise draw from the global torch RNG,
 whose state the checkpoint carries, so a resumed run equals an uninterrupted one (same thread count).
 
-KL note: with the KL summed over the batch (ACTOR), its weight per window grows with the batch. The
-paper's batch (one flight and its 100 copies, ~60 000 windows) times 1e-6 makes the KL cost ~0.06 per
-nat of information z carries about a window, against an action variance of ~0.2: the latent can carry
-only a few nats, which caps the accuracy. Batches of ~1000 windows cost ~1e-3 per nat.
+Batch size sets the KL's strength. Loss = mean MSE + kl_weight * KL summed over the batch (ACTOR)
+= mean MSE + (kl_weight * B) * mean KL per window, so each nat z carries about a window costs
+1e-6 * B: ~0.06 for the paper's batch (one flight and its 100 copies, ~60 000 windows), 1.3e-4 for
+128. Measured on the synthetic 909-trajectory set (validation MSE on 3 held-out flights, 1M windows
+seen): B = 1024 -> 3.9e-3, 256 -> 2.1e-3, 128 -> 1.3e-4 (a noise-free copy of a_{t-1} reaches the
+precision only once it is cheap). The paper preset, emulated with 2 copies per flight and kl_weight
+scaled to the same 1e-6 * 60 000 per window, creeps to 1.2e-3 over its 9000 steps at lr 1e-5; the
+default preset (B = 128, lr 3e-3 cosine, 2 epochs) reaches 2.2e-4 in 90 s on one core.
 """
 
 from __future__ import annotations
@@ -36,34 +40,45 @@ from pathlib import Path
 from typing import Literal
 
 import torch
+from torch import Tensor
 from tqdm.auto import tqdm
 
 from flysquirrel.errors import ConfigError, DataError
-from flysquirrel.learn.dataset import WindowDataset, load_windows, split_flights
+from flysquirrel.learn.dataset import STATE_NAMES, WindowDataset, load_windows, split_flights
 from flysquirrel.learn.vae import TransformerVae, VaeConfig, atomic_save, save_base_policy, vae_loss
 
 STATE_KIND = "flysquirrel.pretrain-state/1"
-CSV_FIELDS = ("epoch", "step", "lr", "train_loss", "train_mse", "train_kl", "val_mse", "best_val_mse",
-              "wall_s")
+CSV_FIELDS = (
+    "epoch",
+    "step",
+    "lr",
+    "train_loss",
+    "train_mse",
+    "train_kl",
+    "val_mse",
+    "best_val_mse",
+    "wall_s",
+)
 
 
 @dataclass(frozen=True)
 class PretrainConfig:
     """Optimisation of the base policy; the presets are in PRESETS."""
 
-    lr: float = 2e-3
+    lr: float = 3e-3
     """Peak AdamW learning rate (paper: 1e-5, constant)."""
     lr_schedule: Literal["constant", "cosine"] = "cosine"
     """'constant' (paper) or a linear warm-up over `warmup_steps` then cosine decay to lr * lr_final_ratio."""
-    warmup_steps: int = 50
+    warmup_steps: int = 100
     """Optimisation steps of linear warm-up (cosine schedule only)."""
     lr_final_ratio: float = 0.02
     """Learning rate at the last step as a fraction of `lr` (cosine schedule only)."""
     batch_unit: Literal["window", "flight"] = "window"
     """What `batch_size` counts: windows, or whole original flights with all their copies (paper)."""
-    batch_size: int = 1024
-    """Windows (or flights, see batch_unit) per optimisation step (paper: 1 flight = 101 trajectories)."""
-    epochs: int = 8
+    batch_size: int = 128
+    """Windows (or flights, see batch_unit) per optimisation step (paper: 1 flight = 101 trajectories).
+    With the KL summed over the batch this also sets the KL's strength: see the module docstring."""
+    epochs: int = 2
     """Passes over the training windows (paper: 1500)."""
     weight_decay: float = 0.01
     """AdamW decoupled weight decay (PyTorch's default; the paper does not say)."""
@@ -75,6 +90,21 @@ class PretrainConfig:
     """Epochs between validations; each also writes metrics, TensorBoard and the resume checkpoint."""
     target_val_mse: float | None = None
     """Stop after the first validation at or below this MSE (None: run all epochs)."""
+    kl_reduction: Literal["sum", "mean"] = "sum"
+    """KL summed over the batch ('sum', ACTOR and the paper: its strength grows with batch_size) or
+    averaged over it ('mean': the same 1e-6 per window at any batch size)."""
+    prev_action_noise: float = 0.0
+    """Std of Gaussian noise added (then clipped to [0, 1]) to the a_{t-1} entry of each state of a training
+    window (validation stays clean). Against the copycat problem of behaviour cloning with the previous
+    action as input: with a clean a_{t-1} the cheapest fit is a_t ~ a_{t-1}, which closed loop (a_{t-1} =
+    the policy's own 0) holds the wings folded until a late, strong cue. Perturbing it (DART-like input
+    noise) makes the model read the onset from the flight state and pull a wrong a_{t-1} back."""
+    onset_weight: float = 0.0
+    """Extra loss weight of windows whose action changes, |a_t - a_{t-1}| > onset_threshold: each weighs
+    1 + onset_weight (the rest 1), the MSE being the weighted mean. The onset is a few percent of the
+    windows; weighting them makes its timing matter as much as the long constant stretches."""
+    onset_threshold: float = 1e-4
+    """|a_t - a_{t-1}| above which a window counts as changing (see onset_weight)."""
     model: VaeConfig = field(default_factory=VaeConfig)
     """Transformer-VAE sizes and KL weight."""
 
@@ -88,15 +118,28 @@ class PretrainConfig:
             raise ConfigError("pretrain.warmup_steps, val_per_duration and weight_decay must be >= 0")
         if not 0 <= self.lr_final_ratio <= 1:
             raise ConfigError(f"pretrain.lr_final_ratio must be in [0, 1], got {self.lr_final_ratio}")
+        if self.prev_action_noise < 0 or self.onset_weight < 0 or self.onset_threshold < 0:
+            raise ConfigError("pretrain.prev_action_noise, onset_weight and onset_threshold must be >= 0")
+        if self.kl_reduction not in ("sum", "mean"):
+            raise ConfigError(f"pretrain.kl_reduction {self.kl_reduction!r} unknown; use 'sum' or 'mean'")
         if self.batch_unit not in ("window", "flight") or self.lr_schedule not in ("constant", "cosine"):
-            raise ConfigError(f"pretrain.batch_unit {self.batch_unit!r} or lr_schedule {self.lr_schedule!r} "
-                              "unknown; use 'window'/'flight' and 'constant'/'cosine'")
+            raise ConfigError(
+                f"pretrain.batch_unit {self.batch_unit!r} or lr_schedule {self.lr_schedule!r} "
+                "unknown; use 'window'/'flight' and 'constant'/'cosine'"
+            )
 
 
 PRESETS: dict[str, PretrainConfig] = {
     # paper appendix: AdamW, lr 1e-5, batch 101 (one flight and its 100 copies, all windows), 1500 epochs
-    "paper": PretrainConfig(lr=1e-5, lr_schedule="constant", warmup_steps=0, batch_unit="flight",
-                            batch_size=1, epochs=1500, eval_every=25),
+    "paper": PretrainConfig(
+        lr=1e-5,
+        lr_schedule="constant",
+        warmup_steps=0,
+        batch_unit="flight",
+        batch_size=1,
+        epochs=1500,
+        eval_every=25,
+    ),
     # sized for a 2-core CPU: ~3 minutes on the 909-trajectory set (measurements in the lead's report)
     "default": PretrainConfig(),
     # a few seconds on a tiny file, for tests and CI
@@ -127,6 +170,30 @@ def epoch_batches(data: WindowDataset, cfg: PretrainConfig, epoch: int) -> list[
         idx = torch.nonzero(torch.isin(data.flight_index, chunk)).reshape(-1)
         batches.append(idx[torch.randperm(len(idx), generator=gen)])
     return batches
+
+
+PREV_ACTION = STATE_NAMES.index("prev_action")
+
+
+def training_batch(
+    data: WindowDataset, idx: Tensor, cfg: PretrainConfig
+) -> tuple[Tensor, Tensor, Tensor | None]:
+    """(windows, actions, loss weights) of one step.
+
+    The a_{t-1} entries of the windows get N(0, prev_action_noise^2) (global RNG, so a resumed run
+    repeats it), clipped to [0, 1] as a policy's own output is. Weights (None when onset_weight is 0):
+    1 + onset_weight where the clean |a_t - a_{t-1}| > onset_threshold, else 1.
+    """
+    x, a = data.windows[idx], data.actions[idx]
+    weight = None
+    if cfg.onset_weight > 0:
+        changing = (a - x[:, -1, PREV_ACTION]).abs() > cfg.onset_threshold
+        weight = 1.0 + cfg.onset_weight * changing.to(a.dtype)
+    if cfg.prev_action_noise > 0:
+        x = x.clone()
+        noisy = x[..., PREV_ACTION] + cfg.prev_action_noise * torch.randn_like(x[..., PREV_ACTION])
+        x[..., PREV_ACTION] = noisy.clamp(0.0, 1.0)
+    return x, a, weight
 
 
 def validation_mse(model: TransformerVae, data: WindowDataset, chunk: int = 16384) -> float:
@@ -186,26 +253,40 @@ def _prepare_run_folder(
     return None
 
 
-def pretrain(data_path: Path, out: Path, cfg: PretrainConfig, *, resume: bool = False, force: bool = False,
-             progress: bool = True) -> dict:
+def pretrain(
+    data_path: Path,
+    out: Path,
+    cfg: PretrainConfig,
+    *,
+    resume: bool = False,
+    force: bool = False,
+    progress: bool = True,
+) -> dict:
     """Train the base policy into run folder `out`; returns the final metrics (also in model.pt)."""
     from torch.utils.tensorboard import SummaryWriter  # slow import, only when training
 
     data_path, out = Path(data_path), Path(out)
     data = load_windows(data_path)
-    train_flights, val_flights = split_flights(data.flights, data.durations_s,
-                                               val_per_duration=cfg.val_per_duration, seed=cfg.seed)
+    train_flights, val_flights = split_flights(
+        data.flights, data.durations_s, val_per_duration=cfg.val_per_duration, seed=cfg.seed
+    )
     train, val = data.subset(train_flights), data.subset(val_flights)
     split = {"train_flights": train_flights, "val_flights": val_flights}
-    record = {"pretrain": dataclasses.asdict(cfg), "data": str(data_path),
-              "data_sha256": file_sha256(data_path), **split, "torch": torch.__version__}
+    record = {
+        "pretrain": dataclasses.asdict(cfg),
+        "data": str(data_path),
+        "data_sha256": file_sha256(data_path),
+        **split,
+        "torch": torch.__version__,
+    }
     state = _prepare_run_folder(out, cfg, record, resume=resume, force=force)
 
     torch.manual_seed(cfg.seed)
     model = TransformerVae(cfg.model)
     current = train.windows[:, -1]  # every state is s_t of exactly one window: (W, 12)
     model.set_normalization(current.mean(0), current.std(0))
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    # fused: one kernel for all parameters, 5x cheaper than the per-tensor loop on a CPU
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
     total_steps = cfg.epochs * len(epoch_batches(train, cfg, 0))
     epoch, step, wall_before, finished, best_val, best_epoch, metrics = 0, 0, 0.0, False, math.inf, -1, {}
     rows = []
@@ -230,8 +311,15 @@ def pretrain(data_path: Path, out: Path, cfg: PretrainConfig, *, resume: bool = 
         for idx in epoch_batches(train, cfg, epoch):
             for group in optimizer.param_groups:
                 group["lr"] = learning_rate(cfg, step, total_steps)
-            out_b = model(train.windows[idx])  # (B, 3, 12) -> action, mu, logvar
-            loss, mse, kl = vae_loss(out_b, train.actions[idx], kl_weight=cfg.model.kl_weight)
+            x, a, weight = training_batch(train, idx, cfg)
+            out_b = model(x)  # (B, 3, 12) -> action, mu, logvar
+            loss, mse, kl = vae_loss(
+                out_b,
+                a,
+                kl_weight=cfg.model.kl_weight,
+                weight=weight,
+                kl_reduction=cfg.kl_reduction,
+            )
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -247,9 +335,17 @@ def pretrain(data_path: Path, out: Path, cfg: PretrainConfig, *, resume: bool = 
         if not val_mse > best_val:  # also the first eval, and every eval without validation data (nan)
             best_val, best_epoch = val_mse, epoch
         train_loss, train_mse, train_kl = (sums / len(train)).tolist()
-        metrics = dict(epoch=epoch, step=step, lr=optimizer.param_groups[0]["lr"], train_loss=train_loss,
-                       train_mse=train_mse, train_kl=train_kl, val_mse=val_mse, best_val_mse=best_val,
-                       wall_s=wall_before + time.perf_counter() - start)
+        metrics = dict(
+            epoch=epoch,
+            step=step,
+            lr=optimizer.param_groups[0]["lr"],
+            train_loss=train_loss,
+            train_mse=train_mse,
+            train_kl=train_kl,
+            val_mse=val_mse,
+            best_val_mse=best_val,
+            wall_s=wall_before + time.perf_counter() - start,
+        )
         with open(out / "metrics.csv", "a", newline="") as f:
             csv.DictWriter(f, fieldnames=CSV_FIELDS).writerow(metrics)
         for key in ("lr", "train_loss", "train_mse", "train_kl", "val_mse"):
@@ -259,12 +355,27 @@ def pretrain(data_path: Path, out: Path, cfg: PretrainConfig, *, resume: bool = 
         if best_epoch == epoch:
             save_base_policy(model, out / "model.pt", metrics={**metrics, **split})
         finished = cfg.target_val_mse is not None and val_mse <= cfg.target_val_mse
-        state = dict(kind=STATE_KIND, epoch=epoch, step=step, wall_s=metrics["wall_s"], finished=finished,
-                     model=model.state_dict(), optimizer=optimizer.state_dict(), rng=torch.get_rng_state(),
-                     best_val_mse=best_val, best_epoch=best_epoch, metrics=metrics)
+        state = dict(
+            kind=STATE_KIND,
+            epoch=epoch,
+            step=step,
+            wall_s=metrics["wall_s"],
+            finished=finished,
+            model=model.state_dict(),
+            optimizer=optimizer.state_dict(),
+            rng=torch.get_rng_state(),
+            best_val_mse=best_val,
+            best_epoch=best_epoch,
+            metrics=metrics,
+        )
         atomic_save(state, out / "checkpoint.pt")
     bar.close()
     tb.close()
     reached = cfg.target_val_mse is not None and best_val <= cfg.target_val_mse
-    return {**metrics, "best_epoch": best_epoch, "train_windows": len(train), "val_windows": len(val),
-            "reached_target": reached}
+    return {
+        **metrics,
+        "best_epoch": best_epoch,
+        "train_windows": len(train),
+        "val_windows": len(val),
+        "reached_target": reached,
+    }

@@ -89,11 +89,27 @@ def kl_divergence(mu: Tensor, logvar: Tensor) -> Tensor:
     return -0.5 * torch.sum(1.0 + logvar - mu.pow(2) - logvar.exp())
 
 
-def vae_loss(out: dict[str, Tensor], action: Tensor, *, kl_weight: float) -> tuple[Tensor, Tensor, Tensor]:
-    """(loss, mse, kl) with loss = mean((a_hat - a)^2) + kl_weight * KL."""
-    mse = F.mse_loss(out["action"], action)
+def vae_loss(
+    out: dict[str, Tensor],
+    action: Tensor,
+    *,
+    kl_weight: float,
+    weight: Tensor | None = None,
+    kl_reduction: str = "sum",
+) -> tuple[Tensor, Tensor, Tensor]:
+    """(loss, mse, kl) with loss = mse + kl_weight * KL.
+
+    mse = sum_i w_i (a_hat_i - a_i)^2 / sum_i w_i (plain mean without `weight`, (B,) >= 0); KL summed
+    over batch and latent dims (kl_reduction 'sum', ACTOR) or averaged over the batch ('mean': the same
+    pull per window whatever the batch size). The returned kl is always the batch sum.
+    """
+    err = (out["action"] - action) ** 2
+    mse = err.mean() if weight is None else (weight * err).sum() / weight.sum()
     kl = kl_divergence(out["mu"], out["logvar"])
-    return mse + kl_weight * kl, mse, kl
+    if kl_reduction not in ("sum", "mean"):
+        raise ConfigError(f"kl_reduction must be 'sum' or 'mean', got {kl_reduction!r}")
+    scale = 1.0 if kl_reduction == "sum" else 1.0 / action.shape[0]
+    return mse + kl_weight * scale * kl, mse, kl
 
 
 class TransformerVae(nn.Module):
@@ -163,26 +179,25 @@ class TransformerVae(nn.Module):
         tokens = F.dropout(tokens + self.pe[:, None], p, train)  # (L = 2 + H, B, d)
         # head_sum (d, heads) adds q_i k_i over each head's d/heads dims, scaled by 1/sqrt(d/heads);
         # head_spread (heads, d) copies a head's weight back onto its dims
-        head_spread = torch.repeat_interleave(
-            torch.eye(heads, dtype=x.dtype, device=x.device), d // heads, dim=1
-        )
+        eye = torch.eye(heads, dtype=x.dtype, device=x.device)
+        head_spread = torch.repeat_interleave(eye, d // heads, dim=1)
         head_sum = head_spread.T / math.sqrt(d // heads)
         layers = self.encoder.layers
         for i, layer in enumerate(layers):
             w, b = layer.self_attn.in_proj_weight, layer.self_attn.in_proj_bias
-            xq = (
-                tokens[:outputs] if i == len(layers) - 1 else tokens
-            )  # (Lq, B, d): the last layer only what is used
+            # the last layer computes only the tokens that are used: (Lq, B, d)
+            xq = tokens[:outputs] if i == len(layers) - 1 else tokens
             q = F.linear(xq, w[:d], b[:d])
             k, v = F.linear(tokens, w[d : 2 * d], b[d : 2 * d]), F.linear(tokens, w[2 * d :], b[2 * d :])
-            scores = torch.stack(
-                [(q * k[m]).reshape(-1, d) @ head_sum for m in range(len(k))]
-            )  # (L, Lq*B, heads)
-            weights = F.dropout(torch.softmax(scores, dim=0), p, train)  # softmax over the keys
-            att = sum((weights[m] @ head_spread).view_as(q) * v[m] for m in range(len(k)))  # (Lq, B, d)
-            y = layer.norm1(xq + F.dropout(layer.self_attn.out_proj(att), p, train))
-            ff = layer.linear2(F.dropout(F.relu(layer.linear1(y)), p, train))
-            tokens = layer.norm2(y + F.dropout(ff, p, train))
+            # scores[m] = q . k_m / sqrt(d_head) per head, (L, Lq * B, heads); softmax over the keys m
+            scores = torch.stack([(q * k[m]).view(-1, d) @ head_sum for m in range(len(k))])
+            weights = F.dropout(torch.softmax(scores, dim=0), p, train)
+            att = (weights[0] @ head_spread).view_as(q) * v[0]  # sum_m weight_m v_m, (Lq, B, d)
+            for m in range(1, len(k)):
+                att.addcmul_((weights[m] @ head_spread).view_as(q), v[m])
+            y = layer.norm1(F.dropout(layer.self_attn.out_proj(att), p, train).add_(xq))
+            ff = layer.linear2(F.dropout(F.relu(layer.linear1(y), inplace=True), p, train))
+            tokens = layer.norm2(F.dropout(ff, p, train).add_(y))
         return tuple(tokens[:outputs])
 
     def _decode(self, z: Tensor, *, train: bool) -> Tensor:
