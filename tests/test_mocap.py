@@ -378,7 +378,7 @@ def test_demos_import_generic_path_and_argument_checks(tmp_path):
         )
     parsed = tyro.cli(
         ImportArgs,
-        args=["--mocap", "a.csv", "b.csv", "--actions", "c.csv", "d.csv", "--body", "drone", "--out", "o"],
+        args=["a.csv", "b.csv", "--actions", "c.csv", "d.csv", "--body", "drone", "--out", "o"],
     )
     assert parsed.mocap == (Path("a.csv"), Path("b.csv")) and parsed.column_map is None and not parsed.force
 

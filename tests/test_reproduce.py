@@ -17,7 +17,8 @@ def test_reproduce_smoke_end_to_end(tmp_path, capsys):
             assert cell[mode]["nominal_coefs"]["decreased_velocity"] > 0
             assert cell[mode]["randomized"]["decreased_velocity"]["std"] >= 0
         # the wings opened at B brake more than folded ones, in every cell (SPEC §8)
-        assert cell["after-b"]["nominal_coefs"]["decreased_velocity"] > cell["folded"]["nominal_coefs"]["decreased_velocity"]
+        dv = {mode: cell[mode]["nominal_coefs"]["decreased_velocity"] for mode in ("folded", "after-b")}
+        assert dv["after-b"] > dv["folded"]
         assert (out / "figures" / f"fig6-T{t}-folded.png").stat().st_size > 10_000
     # the report is rebuilt from the results files alone
     (out / "report.md").unlink()

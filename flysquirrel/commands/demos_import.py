@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import tyro
 
 from flysquirrel.errors import ConfigError, DataError
 from flysquirrel.learn.mocap import align_actions, read_action_csv, read_generic_csv, read_motive_csv
@@ -32,7 +33,7 @@ INDEX_FORMAT = "flysquirrel-flights-1"
 class ImportArgs:
     """Import demonstration flights: mocap exports paired by position with wing-action logs."""
 
-    mocap: tuple[Path, ...]
+    mocap: tyro.conf.Positional[tuple[Path, ...]]
     """Motion-capture files, one per flight (Motive CSV export, or any CSV with --column-map)."""
     actions: tuple[Path, ...]
     """Wing-action sidecars (`time,action` CSV), one per mocap file, in the same order."""
@@ -53,10 +54,10 @@ class ImportArgs:
         if len(self.mocap) != len(self.actions):
             raise ConfigError(
                 f"{len(self.mocap)} mocap file(s) but {len(self.actions)} action file(s); "
-                "pass one --actions file per --mocap file, in the same order"
+                "pass one --actions file per mocap file, in the same order"
             )
         if not self.mocap:
-            raise ConfigError("no flights given; pass at least one --mocap file and its --actions file")
+            raise ConfigError("no flights given; pass at least one mocap file and its --actions file")
         if not self.rate_hz > 0:
             raise ConfigError(f"rate_hz must be positive, got {self.rate_hz}; set --rate-hz 240")
 
