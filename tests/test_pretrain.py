@@ -14,7 +14,7 @@ import pytest
 import torch
 
 import flysquirrel.learn.pretrain as pretrain_mod
-from flysquirrel.commands.pretrain import PretrainArgs, bench_pretrain, run
+from flysquirrel.commands.pretrain import PretrainArgs, bench_pretrain, config_for, run
 from flysquirrel.errors import ConfigError, DataError
 from flysquirrel.learn.dataset import (
     SCHEMA,
@@ -290,3 +290,9 @@ def test_args_parse_with_tyro():
 
     args = tyro.cli(PretrainArgs, args=["--data", "d.h5", "--out", "runs/p", "--preset", "smoke", "--resume"])
     assert args == PretrainArgs(data=Path("d.h5"), out=Path("runs/p"), preset="smoke", resume=True)
+    assert config_for(args) == PRESETS["smoke"]
+    args = tyro.cli(
+        PretrainArgs, args=["--data", "d.h5", "--out", "p", "--onset-weight", "0", "--prev-action-noise", "0.1"]
+    )
+    assert config_for(args) == dataclasses.replace(PRESETS["default"], onset_weight=0.0, prev_action_noise=0.1)
+    assert PRESETS["default"].onset_weight == 10.0 and PRESETS["paper"].onset_weight == 0.0

@@ -31,9 +31,15 @@ class PretrainArgs:
     """Run folder: config.json, metrics.csv, tb/, checkpoint.pt, model.pt."""
     preset: Literal["default", "paper", "smoke"] = "default"
     """'paper': AdamW lr 1e-5, one flight and its copies per step, 1500 epochs (hours on a CPU);
-    'default': sized for a 2-core CPU (~3 min on 909 trajectories); 'smoke': seconds, for tests."""
+    'default': sized for a 2-core CPU (~1-2 min on 909 trajectories, onset windows weighted);
+    'smoke': seconds, for tests."""
     epochs: int | None = None
     """Override the preset's number of epochs."""
+    onset_weight: float | None = None
+    """Override the preset's extra loss weight of windows where the action changes (default preset 10;
+    0 is plain MSE); see PretrainConfig.onset_weight."""
+    prev_action_noise: float | None = None
+    """Override the preset's std of the training noise on the a_{t-1} inputs (0 everywhere)."""
     seed: int = 0
     """Seed of weights, flight split, data order and noise."""
     resume: bool = False
@@ -52,8 +58,9 @@ def config_for(args: PretrainArgs):
     from flysquirrel.learn.pretrain import PRESETS
 
     cfg = dataclasses.replace(PRESETS[args.preset], seed=args.seed)
-    if args.epochs is not None:
-        cfg = dataclasses.replace(cfg, epochs=args.epochs)
+    for name in ("epochs", "onset_weight", "prev_action_noise"):
+        if getattr(args, name) is not None:
+            cfg = dataclasses.replace(cfg, **{name: getattr(args, name)})
     return cfg
 
 

@@ -24,6 +24,22 @@ seen): B = 1024 -> 3.9e-3, 256 -> 2.1e-3, 128 -> 1.3e-4 (a noise-free copy of a_
 precision only once it is cheap). The paper preset, emulated with 2 copies per flight and kl_weight
 scaled to the same 1e-6 * 60 000 per window, creeps to 1.2e-3 over its 9000 steps at lr 1e-5; the
 default preset (B = 128, lr 3e-3 cosine, 2 epochs) reaches 2.2e-4 in 90 s on one core.
+
+Closed-loop onset (the copycat problem). The policy sees its own a_{t-1}; 94 % of the windows have
+a_t = a_{t-1}, so plain MSE is met mostly by copying it, and the onset (a_t > a_{t-1} = 0 while the
+wings are folded) is learned weakly: flown closed loop (`flysquirrel fly --wings policy:...`) the
+unweighted default opened the wings (first a >= 0.5) +0.039 / +0.034 / -0.033 s from t_B for
+T = 2.0 / 2.3 / 2.6 s, at or after B, whereas the pilots open 0.12-0.19 s before it. Measured on
+runs/demos (seed 0 unless said): weighting the ~6 % changing windows 1 + onset_weight gives
+-0.011 / -0.191 / -0.333 s (10), -0.095 / -0.262 / -0.417 (20), -0.090 / -0.245 / -0.396 (30),
++0.030 / -0.083 / -0.263 (3); seed 1: +0.035 / -0.004 / -0.338 (10), +0.030 / -0.166 / -0.425 (20),
++0.030 / -0.216 / -0.475 (30). T = 2.0 stays the weakest and seed dependent; 2.6, whose demos start
+after B, opens earliest, and more weight moves it further from the pilots. kl_reduction 'mean'
+with 10: -0.061 / -0.220 / -0.367 (one seed: not adopted, the paper sums).
+Noise on the a_{t-1} input alone (DART-like; 0.1, 0.3) did not move the onset (+0.035 / +0.034 /
++0.033 and +0.022 / +0.021 / -0.113) and raised the validation MSE (1.4e-3, 2.3e-3); with
+onset_weight 10 it gave -0.045 / -0.187 / -0.308. Doubling the epochs did not help (val MSE rises
+after epoch 1). The default preset therefore uses onset_weight 10 and no input noise.
 """
 
 from __future__ import annotations
@@ -140,8 +156,9 @@ PRESETS: dict[str, PretrainConfig] = {
         epochs=1500,
         eval_every=25,
     ),
-    # sized for a 2-core CPU: ~3 minutes on the 909-trajectory set (measurements in the lead's report)
-    "default": PretrainConfig(),
+    # sized for a 2-core CPU: ~1-2 minutes on the 909-trajectory set (measurements in the lead's report);
+    # onset windows weighted 11x so that the closed-loop base opens the wings before B (module docstring)
+    "default": PretrainConfig(onset_weight=10.0),
     # a few seconds on a tiny file, for tests and CI
     "smoke": PretrainConfig(lr=3e-3, warmup_steps=2, batch_size=128, epochs=2),
 }
