@@ -1,14 +1,25 @@
 """Worker of `flysquirrel bench sim`: one configuration, prints one JSON line.
 
 usage: python -m flysquirrel.bench_sim N SUBSTEPS eager|compiled SECONDS THREADS DEVICE
+
+The step is `build_step_fn(model, compile=...)` of the default flight model, as the env uses it, from
+a perturbed start (moving, tilted, wings half open) so that the aero and the clipping are exercised.
+Throughput is measured in windows of ~0.2 s; on a shared machine the median window is the typical
+speed, the best window the least disturbed one, and the CPU-time rate (env-steps per second of
+process CPU time, user + system) the one that other processes' time slices do not dilute. Peak
+memory is the process's maximum RSS, compilation included.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import resource
+import statistics
 import sys
 import time
+
+_WINDOW_S = 0.2
 
 
 def main() -> None:
@@ -17,40 +28,51 @@ def main() -> None:
     import torch
 
     from flysquirrel.config import FlightConfig, SimConfig
-    from flysquirrel.sim.flight import FlightModel, FlightState, flight_step
+    from flysquirrel.sim.flight import FlightModel, FlightState, build_step_fn
+    from flysquirrel.sim.rotation import component_major, quat_exp
 
     torch.set_num_threads(threads)
     cfg = FlightConfig(sim=SimConfig(substeps=substeps, device=device))
     model = FlightModel.build(cfg, (2.0,), device=device)
-    dur_idx = torch.zeros(n, dtype=torch.long, device=device)
-    fs = FlightState.initial(model, dur_idx)
-    wing = torch.zeros(n, device=device)
-    coef = torch.ones(n, 2, device=device)
-    wind = torch.zeros(n, 3, device=device)
-    step = torch.compile(flight_step, dynamic=False) if mode == "compiled" else flight_step
-    t0 = time.perf_counter()
-    for _ in range(3):  # warm-up (and compilation)
-        fs, _, _ = step(fs, wing, coef, wind, model=model)
-    warmup_s = time.perf_counter() - t0
+    gen = torch.Generator(device=device).manual_seed(0)
+    fs = FlightState.initial(model, torch.zeros(n, dtype=torch.long, device=device))
+    v = fs.vehicle
+    vehicle = v.replace(
+        vel_w=component_major(torch.randn(n, 3, device=device, generator=gen)),
+        quat_wb=quat_exp(0.2 * torch.randn(n, 3, device=device, generator=gen)),
+        wing_opening=torch.full((n,), 0.5, device=device),
+    )
+    fs = FlightState(vehicle=vehicle, ctrl=fs.ctrl, step=fs.step, dur_idx=fs.dur_idx)
+    wing = torch.full((n,), 0.5, device=device)
+    coef = component_major(torch.ones(n, 2, device=device))
+    wind = component_major(torch.zeros(n, 3, device=device))
+    step = build_step_fn(model, compile=mode == "compiled")
 
     def sync() -> None:
         if device.startswith("cuda"):
             torch.cuda.synchronize()
 
-    steps = 0
-    sync()
     t0 = time.perf_counter()
-    while True:
-        for _ in range(20):
-            fs, _, _ = step(fs, wing, coef, wind, model=model)
-            # keep the episode inside the reference: restart the step counter, as an env does
-        fs.step.zero_()
-        steps += 20
+    for _ in range(3):  # warm-up (and compilation)
+        fs, _, _ = step(fs, wing, coef, wind)
+    sync()
+    warmup_s = time.perf_counter() - t0
+
+    rates, cpu_rates, total_steps, chunk = [], [], 0, 10
+    t_start = time.perf_counter()
+    while time.perf_counter() - t_start < seconds or len(rates) < 3:
+        steps, w0, c0 = 0, time.perf_counter(), time.process_time()
+        while time.perf_counter() - w0 < _WINDOW_S:
+            for _ in range(chunk):
+                fs, _, _ = step(fs, wing, coef, wind)
+            fs.step.zero_()  # stay inside the reference, as an env's reset does
+            steps += chunk
         sync()
-        elapsed = time.perf_counter() - t0
-        if elapsed >= seconds:
-            break
+        rates.append(n * steps / (time.perf_counter() - w0))
+        cpu_rates.append(n * steps / max(time.process_time() - c0, 1e-9))
+        total_steps += steps
     peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    median = statistics.median(rates)
     print(
         json.dumps(
             {
@@ -59,10 +81,15 @@ def main() -> None:
                 "mode": mode,
                 "device": device,
                 "threads": threads,
-                "env_steps_per_s": n * steps / elapsed,
-                "step_us": elapsed / steps * 1e6,
+                "env_steps_per_s": median,
+                "env_steps_per_s_best": max(rates),
+                "step_us": n / median * 1e6,
+                "cpu_env_steps_per_s": statistics.median(cpu_rates),
                 "peak_mem_mb": peak_kb / 1024.0,
                 "warmup_s": warmup_s,
+                "steps": total_steps,
+                "finite": bool(torch.isfinite(fs.vehicle.vel_w).all()),
+                "malloc_env": {k: v for k, v in os.environ.items() if k.startswith("MALLOC_")},
             }
         )
     )

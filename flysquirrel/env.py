@@ -32,7 +32,7 @@ from torch import Tensor
 
 from flysquirrel.config import FlightConfig, TrajectoryConfig
 from flysquirrel.errors import ConfigError, SimulationError
-from flysquirrel.sim.flight import FlightModel, FlightState, flight_step, reference_at
+from flysquirrel.sim.flight import FlightModel, FlightState, build_step_fn, reference_at
 from flysquirrel.sim.rotation import gravity_in_body, quat_rotate_inverse
 
 STATE_DIM = 12
@@ -113,7 +113,7 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
         self.single_action_space = gym.spaces.Box(0.0, 1.0, (1,), np.float32)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
-        self._step_fn = torch.compile(flight_step, dynamic=False) if compile else flight_step
+        self._step_fn = build_step_fn(self.model, compile=compile)  # compile: torch.compile (inductor)
         n = self.num_envs
         self._dur_idx = torch.arange(n, device=self.device) % len(cfg.durations_s)
         self._wind_w = (
@@ -149,7 +149,7 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
         speed_before = self.fs.vehicle.vel_w[:, 0]
         step_before = self.fs.step
         self.fs, self.last_thrust_cmd, self.last_saturated = self._step_fn(
-            self.fs, action, self.coef_scale, self._wind_w, model=self.model
+            self.fs, action, self.coef_scale, self._wind_w
         )
         speed = self.fs.vehicle.vel_w[:, 0]
         step_b = self.model.step_b[self._dur_idx]

@@ -8,6 +8,7 @@ comparable as ratios within one run: the machine is shared.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -16,6 +17,15 @@ from typing import Literal
 import tyro
 
 from flysquirrel.errors import ConfigError
+
+# glibc malloc settings for the workers (`--malloc-tuning`): keep freed memory in the process instead
+# of returning it to the OS after every step (no mmap below 32 MiB, no trimming below 4 GiB, 256 MiB
+# of padding per heap growth). They must be set before the process starts, hence the subprocess.
+MALLOC_TUNING = {
+    "MALLOC_MMAP_THRESHOLD_": "33554432",
+    "MALLOC_TRIM_THRESHOLD_": "4294967296",
+    "MALLOC_TOP_PAD_": "268435456",
+}
 
 
 @dataclass(frozen=True)
@@ -29,13 +39,15 @@ class BenchArgs:
     substeps: tuple[int, ...] = (1, 2)
     """Physics substeps per control step (1 for the target; 2 is the default)."""
     modes: tuple[Literal["eager", "compiled"], ...] = ("eager", "compiled")
-    """Eager torch and/or torch.compile (inductor) of the step."""
+    """Eager torch and/or torch.compile (inductor) of the step (`build_step_fn`)."""
     seconds: float = 3.0
-    """Measuring time per configuration, s (after warm-up)."""
+    """Measuring time per configuration, s (after warm-up and compilation)."""
     threads: int = 1
     """torch intra-op threads."""
     device: str = "cpu"
     """torch device."""
+    malloc_tuning: bool = False
+    """Run the workers with the glibc malloc settings of MALLOC_TUNING (measured on 2 CPU cores: no gain)."""
     json: bool = False
     """Print {"results": [...]} as JSON."""
 
@@ -43,6 +55,7 @@ class BenchArgs:
 def run(args: BenchArgs) -> int:
     if args.threads < 1 or args.seconds <= 0:
         raise ConfigError("--threads must be >= 1 and --seconds > 0")
+    env = {**os.environ, **(MALLOC_TUNING if args.malloc_tuning else {})}
     results = []
     for mode in args.modes:
         for substeps in args.substeps:
@@ -58,7 +71,7 @@ def run(args: BenchArgs) -> int:
                     str(args.threads),
                     args.device,
                 ]
-                proc = subprocess.run(cmd, capture_output=True, text=True)
+                proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
                 if proc.returncode != 0:
                     print(proc.stderr, file=sys.stderr)
                     raise RuntimeError(f"benchmark worker failed for N={n}, substeps={substeps}, {mode}")
@@ -67,7 +80,8 @@ def run(args: BenchArgs) -> int:
                 if not args.json:
                     print(
                         f"{mode:9s} N={n:5d} substeps={substeps}: {row['env_steps_per_s']:>12,.0f} env-steps/s "
-                        f"({row['step_us']:8.1f} us/step), peak RSS {row['peak_mem_mb']:.0f} MB",
+                        f"(best {row['env_steps_per_s_best']:>12,.0f}; {row['step_us']:8.1f} us/step), "
+                        f"peak RSS {row['peak_mem_mb']:.0f} MB, warm-up {row['warmup_s']:.1f} s",
                         flush=True,
                     )
     if args.json:

@@ -19,6 +19,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from flysquirrel.sim.rotation import norm_last
+
 _SPEED_EPS_M_S = 1e-6
 
 
@@ -42,7 +44,8 @@ def flat_plate_force(
     area_m2: (N,) plate area. lift_scale, drag_scale: (N,) per-episode k_L, k_D.
     Returns (lift_b, drag_b), each (N, 3) N, body frame.
     """
-    speed = torch.linalg.vector_norm(vel_air_b, dim=-1).clamp_min(_SPEED_EPS_M_S)  # (N,)
+    # |v| floored at 1e-6 m/s, inside the sqrt so that the gradient at v = 0 stays finite (zero)
+    speed = torch.sqrt(torch.linalg.vecdot(vel_air_b, vel_air_b).clamp_min(_SPEED_EPS_M_S**2))  # (N,)
     v_hat = vel_air_b / speed.unsqueeze(-1)
     s = vel_air_b[:, 2]  # -(v . n) with n = -e_z: |v| sin(alpha), m/s
     rho_a = air_density_kg_m3 * area_m2  # (N,) kg/m
@@ -53,9 +56,12 @@ def flat_plate_force(
     return lift_b * _col(lift_scale), drag_b * _col(drag_scale)
 
 
-def body_drag_force(vel_air_b: Tensor, *, cda_m2: float, air_density_kg_m3: float) -> Tensor:
-    """Fuselage drag -1/2 rho CdA |v| v, (N, 3) -> (N, 3) N, body frame (SPEC §4)."""
-    speed = torch.linalg.vector_norm(vel_air_b, dim=-1, keepdim=True)
+def body_drag_force(vel_air_b: Tensor, *, cda_m2: float | Tensor, air_density_kg_m3: float) -> Tensor:
+    """Fuselage drag -1/2 rho CdA |v| v, (N, 3) -> (N, 3) N, body frame (SPEC §4).
+
+    cda_m2: a number or a column (N, 1) of per-env values.
+    """
+    speed = norm_last(vel_air_b).unsqueeze(-1)
     return (-0.5 * air_density_kg_m3 * cda_m2) * speed * vel_air_b
 
 

@@ -32,7 +32,7 @@ import torch
 from torch import Tensor
 
 from flysquirrel.config import ControlConfig, VehicleConfig
-from flysquirrel.sim.rotation import euler_from_quat, euler_rates
+from flysquirrel.sim.rotation import euler_from_quat, euler_rates, stack_last
 
 # Floor on cos(phi) cos(theta) in U_F = m g / (cos phi cos theta): near (or past) 90 deg of tilt the
 # ratio blows up; any floor below m g / (4 f_max) gives the same clipped result (full thrust).
@@ -77,7 +77,8 @@ class ControllerState:
     def zeros(
         num_envs: int, *, device: torch.device | str | None = None, dtype: torch.dtype | None = None
     ) -> ControllerState:
-        return ControllerState(chi=torch.zeros(num_envs, 3, device=device, dtype=dtype))
+        chi = torch.zeros(3, num_envs, device=device, dtype=dtype).T  # (N, 3), component-major
+        return ControllerState(chi=chi)
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,7 +109,6 @@ class ControlParams:
     _k_chi: Tensor = field(init=False, repr=False)  # (3,) c1 lam
     _c1: Tensor = field(init=False, repr=False)  # (3,)
     _lam: Tensor = field(init=False, repr=False)  # (3,)
-    _mixer_inv_t: Tensor = field(init=False, repr=False)  # (4, 4) (T^-1)^T for row-vector batches
     _coupling: tuple[float, float, float, float, float] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -121,7 +121,6 @@ class ControlParams:
             "_k_chi": c1 * lam,
             "_c1": c1.clone(),
             "_lam": lam.clone(),
-            "_mixer_inv_t": self.mixer_inv.T.contiguous(),
             # (Iyy-Izz)/Ixx, J_R/Ixx, (Izz-Ixx)/Iyy, J_R/Iyy, (Ixx-Iyy)/Izz
             "_coupling": ((iyy - izz) / ixx, j_r / ixx, (izz - ixx) / iyy, j_r / iyy, (ixx - iyy) / izz),
         }
@@ -183,13 +182,10 @@ def attitude_torque(
     k_rp, j_r, k_pp, j_p, k_yp = params._coupling
     phi_dot, theta_dot, psi_dot = att_rate.unbind(-1)
     omega_r = rotor_momentum_sum
-    coupling = torch.stack(
-        (
-            theta_dot * (psi_dot * k_rp - j_r * omega_r),
-            phi_dot * (psi_dot * k_pp + j_p * omega_r),
-            phi_dot * theta_dot * k_yp,
-        ),
-        dim=-1,
+    coupling = stack_last(
+        theta_dot * (psi_dot * k_rp - j_r * omega_r),
+        phi_dot * (psi_dot * k_pp + j_p * omega_r),
+        phi_dot * theta_dot * k_yp,
     )  # (N, 3) rad/s^2
     torque = params.inertia_kg_m2 * (
         params._k_e1 * e1 + params._k_e2 * e2 - params._k_chi * chi + ref_acc - coupling
@@ -209,8 +205,9 @@ def collective_thrust(roll: Tensor, pitch: Tensor, *, params: ControlParams) -> 
 
 def _unclipped_thrust(collective_n: Tensor, torque: Tensor, params: ControlParams) -> Tensor:
     """F = T^-1 U for row batches: (N,), (N, 3) -> (N, 4) N, before saturation (Eq. 9)."""
-    u = torch.cat((collective_n.unsqueeze(-1), torque), dim=-1)  # (N, 4) (U_F, U_roll, U_pitch, U_yaw)
-    return u @ params._mixer_inv_t
+    u = stack_last(collective_n, *torque.unbind(-1))  # (N, 4) (U_F, U_roll, U_pitch, U_yaw)
+    # (4, 4) @ (4, N): the product of the component-major columns stays component-major
+    return (params.mixer_inv @ u.mT).mT
 
 
 def mix(collective_n: Tensor, torque: Tensor, *, params: ControlParams) -> Tensor:
@@ -244,7 +241,7 @@ def control_step(
     "collective_n" (N,) N, "attitude" (N, 3) rad (roll, pitch, yaw).
     """
     roll, pitch, yaw = euler_from_quat(quat_wb)
-    att = torch.stack((roll, pitch, yaw), dim=-1)
+    att = stack_last(roll, pitch, yaw)
     att_rate = euler_rates(roll, pitch, ang_vel_b)
     torque, new_state = attitude_torque(
         att, att_rate, ref_att, ref_rate, ref_acc, state, rotor_momentum_sum, params=params, dt=dt
@@ -252,6 +249,6 @@ def control_step(
     collective = collective_thrust(roll, pitch, params=params)
     f_raw = _unclipped_thrust(collective, torque, params)
     thrust = torch.clamp(f_raw, params.thrust_min_n, params.thrust_max_n)
-    saturated = ((f_raw < params.thrust_min_n) | (f_raw > params.thrust_max_n)).any(dim=-1)
+    saturated = (f_raw.amin(-1) < params.thrust_min_n) | (f_raw.amax(-1) > params.thrust_max_n)  # any motor
     diagnostics = {"saturated": saturated, "torque_cmd": torque, "collective_n": collective, "attitude": att}
     return thrust, new_state, diagnostics

@@ -25,8 +25,18 @@ import torch
 from torch import Tensor
 
 from flysquirrel.config import FlightConfig
+from flysquirrel.errors import ConfigError
 from flysquirrel.sim.aero import body_drag_force, flat_plate_force
-from flysquirrel.sim.rotation import quat_integrate, quat_mul, quat_rotate, quat_rotate_inverse
+from flysquirrel.sim.rotation import (
+    component_major,
+    cross,
+    norm_last,
+    quat_integrate,
+    quat_mul,
+    quat_rotate,
+    quat_rotate_inverse,
+    stack_last,
+)
 
 # Rotor spin directions s_i (+1: spin vector along +z_b, i.e. CW seen from above), motors 1..4 =
 # front-left, rear-left, rear-right, front-right (SPEC §5).
@@ -47,19 +57,22 @@ class VehicleState:
 
     @staticmethod
     def hover(num_envs: int, params: DynamicsParams, *, device=None, dtype=torch.float32) -> VehicleState:
-        """At rest, level, motors at hover thrust, wings folded."""
-        z3 = torch.zeros(num_envs, 3, device=device, dtype=dtype)
-        quat = torch.zeros(num_envs, 4, device=device, dtype=dtype)
+        """At rest, level, motors at hover thrust, wings folded (vectors stored component-major)."""
+
+        def zeros(k: int) -> Tensor:
+            return torch.zeros(k, num_envs, device=device, dtype=dtype).T  # (N, k), component-major
+
+        quat = zeros(4)
         quat[:, 0] = 1.0
         hover_n = torch.as_tensor(params.mass_kg * params.gravity_m_s2 / 4.0, device=device, dtype=dtype)
         return VehicleState(
-            pos_w=z3.clone(),
-            vel_w=z3.clone(),
+            pos_w=zeros(3),
+            vel_w=zeros(3),
             quat_wb=quat,
-            ang_vel_b=z3.clone(),
-            thrust_n=_col(hover_n).expand(num_envs, 4).clone(),
+            ang_vel_b=zeros(3),
+            thrust_n=component_major(_col(hover_n).expand(num_envs, 4)),
             wing_opening=torch.zeros(num_envs, device=device, dtype=dtype),
-            wing_cmd_queue=torch.zeros(num_envs, params.servo_delay_steps, device=device, dtype=dtype),
+            wing_cmd_queue=zeros(params.servo_delay_steps),
         )
 
     def replace(self, **changes: Tensor) -> VehicleState:
@@ -95,6 +108,13 @@ class DynamicsParams:
     control_dt_s: float
     substeps: int
     integrator: str
+
+    def __post_init__(self) -> None:
+        if self.wing_centroid_b.shape[0] != self.wing_area_m2.shape[0]:
+            raise ConfigError(
+                f"wing_area_m2 ({self.wing_area_m2.shape[0]} openings) and wing_centroid_b "
+                f"({self.wing_centroid_b.shape[0]}) must be sampled on the same opening grid"
+            )
 
     @staticmethod
     def from_config(cfg: FlightConfig, *, device=None, dtype=torch.float32) -> DynamicsParams:
@@ -160,22 +180,39 @@ def servo_step(
     if cmd_queue.shape[1] == 0:
         target = wing_cmd
     else:
-        target = cmd_queue[:, 0]
-        cmd_queue = torch.cat((cmd_queue[:, 1:], wing_cmd.unsqueeze(1)), dim=1)
+        pending = cmd_queue.unbind(1)
+        target = pending[0]
+        cmd_queue = stack_last(*pending[1:], wing_cmd)  # shift the delay line by one step
     max_step = rate_per_s * dt_s
     return opening + torch.clamp(target - opening, -max_step, max_step), cmd_queue
 
 
 def interp_uniform(table: Tensor, x: Tensor) -> Tensor:
-    """Linear interpolation of table (M, ...) sampled uniformly on [0, 1], at x (N,) -> (N, ...)."""
-    m = table.shape[0] - 1
+    """Linear interpolation of table (M,) or (M, k) sampled uniformly on [0, 1], at x (N,) -> (N,), (N, k).
+
+    An (M, k) table gives a component-major (N, k) result (rotation.py, layout).
+    """
+    return _lerp(table, *_grid_cell(x, table.shape[0]))
+
+
+def _grid_cell(x: Tensor, size: int) -> tuple[Tensor, Tensor]:
+    """Cell i0 in [0, size - 2] of x (N,) on a uniform grid of `size` points over [0, 1], and frac in it."""
+    m = size - 1
     pos = x.clamp(0.0, 1.0) * m
     i0 = pos.floor().long().clamp(max=m - 1)
-    frac = pos - i0.to(pos.dtype)
-    lo, hi = table[i0], table[i0 + 1]
-    if table.dim() > 1:
-        frac = frac.unsqueeze(-1)
-    return lo + (hi - lo) * frac
+    return i0, pos - i0.to(pos.dtype)
+
+
+def _lerp(table: Tensor, i0: Tensor, frac: Tensor) -> Tensor:
+    """table[i0] + (table[i0 + 1] - table[i0]) frac for a table (M,) or (M, k), -> (N,) or (N, k).
+
+    Gathers along the contiguous grid axis: the (M, k) table is read as k rows (k, M), which gives
+    the component-major result directly.
+    """
+    rows = table.mT.contiguous() if table.dim() > 1 else table  # (k, M) or (M,)
+    lo, hi = rows.index_select(-1, i0), rows.index_select(-1, i0 + 1)
+    value = lo + (hi - lo) * frac
+    return value.mT if table.dim() > 1 else value
 
 
 # ----------------------------------------------------------------------------- forces
@@ -215,18 +252,19 @@ def body_wrench(
     tau_x = tau_x - h_rotor * ang_vel_b[:, 1]
     tau_y = tau_y + h_rotor * ang_vel_b[:, 0]
     zero = torch.zeros_like(thrust_total)
-    force_b = torch.stack((zero, zero, -thrust_total), dim=-1)
-    torque_b = torch.stack((tau_x, tau_y, tau_z), dim=-1)
+    force_b = stack_last(zero, zero, -thrust_total)
+    torque_b = stack_last(tau_x, tau_y, tau_z)
 
     vel_air_b = quat_rotate_inverse(quat_wb, vel_w - wind_w)  # at the CoG
     force_b = force_b + body_drag_force(
         vel_air_b, cda_m2=_col(params.body_drag_cda_m2), air_density_kg_m3=params.air_density_kg_m3
     )
     # wing: flat plate at the membrane centroid r_c (relative to the current CoG)
-    area = interp_uniform(params.wing_area_m2, wing_opening) * params.wing_area_scale  # (N,)
-    r_c = interp_uniform(params.wing_centroid_b, wing_opening)  # (N, 3)
-    r_c = r_c - torch.stack((cog_x, zero, zero), dim=-1)
-    vel_wing_b = vel_air_b + torch.linalg.cross(ang_vel_b, r_c, dim=-1)
+    # (both tables are sampled on one opening grid: the grid cell is found once)
+    cell = _grid_cell(wing_opening, params.wing_area_m2.shape[0])
+    area = _lerp(params.wing_area_m2, *cell) * params.wing_area_scale  # (N,)
+    r_c = _lerp(params.wing_centroid_b, *cell) - stack_last(cog_x, zero, zero)  # (N, 3)
+    vel_wing_b = vel_air_b + cross(ang_vel_b, r_c)
     lift_b, drag_b = flat_plate_force(
         vel_wing_b,
         area,
@@ -235,7 +273,7 @@ def body_wrench(
         drag_scale=coef_scale[:, 1],
     )
     wing_b = lift_b + drag_b
-    return force_b + wing_b, torque_b + torch.linalg.cross(r_c, wing_b, dim=-1)
+    return force_b + wing_b, torque_b + cross(r_c, wing_b)
 
 
 # ----------------------------------------------------------------------------- rigid body
@@ -246,15 +284,16 @@ def rigid_body_accel(
 ) -> tuple[Tensor, Tensor]:
     """Newton-Euler: (acc_w (N,3) m/s^2, ang_acc_b (N,3) rad/s^2)."""
     acc_w = quat_rotate(quat_wb, force_b) / _col(params.mass_kg)
-    acc_w = acc_w + acc_w.new_tensor((0.0, 0.0, params.gravity_m_s2))
+    acc_w[:, 2] += params.gravity_m_s2  # + g e_z (NED)
     inertia = params.inertia_kg_m2
-    gyro = torch.linalg.cross(ang_vel_b, ang_vel_b * inertia, dim=-1)  # w x I w
+    gyro = cross(ang_vel_b, ang_vel_b * inertia)  # w x I w
     return acc_w, (torque_b - gyro) / inertia
 
 
 def _quat_dot(quat_wb: Tensor, ang_vel_b: Tensor) -> Tensor:
     """dq/dt = 1/2 q * (0, w_b)."""
-    return 0.5 * quat_mul(quat_wb, torch.nn.functional.pad(ang_vel_b, (1, 0)))
+    p, q, r = ang_vel_b.unbind(-1)
+    return 0.5 * quat_mul(quat_wb, stack_last(torch.zeros_like(p), p, q, r))
 
 
 def rigid_body_step(
@@ -296,7 +335,7 @@ def rigid_body_step(
         return (dt_s / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
     q_new = q + comb(2)
-    q_new = q_new / torch.linalg.vector_norm(q_new, dim=-1, keepdim=True)
+    q_new = q_new / norm_last(q_new).unsqueeze(-1)
     return state.replace(pos_w=p + comb(0), vel_w=v + comb(1), quat_wb=q_new, ang_vel_b=w + comb(3))
 
 

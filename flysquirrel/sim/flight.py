@@ -3,11 +3,13 @@
 `FlightModel` bundles what never changes during a run (parameters and reference tables, built once);
 `flight_step` is the pure batched step every other stage (env, `fly`, calibration, evaluation) calls.
 Each env flies one of the model's reference durations (`dur_idx`), at its own step counter.
+`build_step_fn` binds a model to the step, eager or compiled (chosen once, at construction).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import dataclasses
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import torch
@@ -16,6 +18,7 @@ from torch import Tensor
 from flysquirrel.config import FlightConfig, TrajectoryConfig
 from flysquirrel.sim.control import ControllerState, ControlParams, control_step
 from flysquirrel.sim.dynamics import DynamicsParams, VehicleState, physics_step, rotor_momentum_sum
+from flysquirrel.sim.rotation import component_major, stack_last
 from flysquirrel.sim.trajectory import ReferenceTimes, reference_table
 
 
@@ -103,12 +106,11 @@ class FlightState:
 
 def reference_at(model: FlightModel, step: Tensor, dur_idx: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """(pitch, pitch_rate, pitch_acc, force/(m g)) of each env's reference at its step, (N,) each."""
-    k = step.clamp(max=model.pitch_ref.shape[1] - 1)
-    return (
-        model.pitch_ref[dur_idx, k],
-        model.pitch_rate_ref[dur_idx, k],
-        model.pitch_acc_ref[dur_idx, k],
-        model.force_ref[dur_idx, k],
+    num_k = model.pitch_ref.shape[1]
+    flat = dur_idx * num_k + step.clamp(max=num_k - 1)  # row-major index into the (D, K) tables
+    return tuple(
+        table.reshape(-1).index_select(0, flat)
+        for table in (model.pitch_ref, model.pitch_rate_ref, model.pitch_acc_ref, model.force_ref)
     )
 
 
@@ -124,9 +126,9 @@ def flight_step(
     """
     pitch, pitch_rate, pitch_acc, _ = reference_at(model, fs.step, fs.dur_idx)
     zero = torch.zeros_like(pitch)
-    ref_att = torch.stack((zero, pitch, zero), dim=-1)
-    ref_rate = torch.stack((zero, pitch_rate, zero), dim=-1)
-    ref_acc = torch.stack((zero, pitch_acc, zero), dim=-1)
+    ref_att = stack_last(zero, pitch, zero)
+    ref_rate = stack_last(zero, pitch_rate, zero)
+    ref_acc = stack_last(zero, pitch_acc, zero)
     v = fs.vehicle
     thrust_cmd, ctrl, diag = control_step(
         v.quat_wb,
@@ -145,3 +147,68 @@ def flight_step(
         thrust_cmd,
         diag["saturated"],
     )
+
+
+StepFn = Callable[[FlightState, Tensor, Tensor, Tensor], tuple[FlightState, Tensor, Tensor]]
+"""step(fs, wing_cmd, coef_scale, wind_w) -> (fs, thrust_cmd, saturated): `flight_step` with its model bound."""
+
+# Inductor options of the compiled step. The C++ wrapper calls the fused kernel without the Python
+# wrapper's per-buffer work: measured -20 % time per step at N = 256 and -3 to -6 % at N = 4096 on
+# 2 CPU cores, for ~10 s more compilation.
+COMPILE_OPTIONS = {"cpp_wrapper": True}
+
+
+def build_step_fn(model: FlightModel, *, compile: bool = False) -> StepFn:
+    """`flight_step` with the model bound, eager or compiled.
+
+    compile=True: torch.compile (inductor, one graph, static shapes) fuses the whole control period
+    into vectorized C++ loops over the envs, ~3x faster than eager at N = 4096 on a CPU (`flysquirrel
+    bench sim`). The first call compiles (~20-30 s on 2 cores); a new batch size or dtype compiles
+    again. The kernels are specialized to exact strides, so every input is handed over
+    component-major (rotation.py, layout): a free re-stride when the memory order already is, a copy
+    otherwise, never a silent recompilation because a caller built a tensor row-major.
+    """
+
+    def step(fs: FlightState, wing_cmd: Tensor, coef_scale: Tensor, wind_w: Tensor):
+        return flight_step(fs, wing_cmd, coef_scale, wind_w, model=model)
+
+    if not compile:
+        return step
+    # isolate_recompiles: each model's step has its own cache (the default shares one, 8 entries deep,
+    # between all models built in the process, after which it would silently run eager)
+    compiled = torch.compile(
+        step, fullgraph=True, dynamic=False, isolate_recompiles=True, options=COMPILE_OPTIONS
+    )
+
+    def compiled_step(fs: FlightState, wing_cmd: Tensor, coef_scale: Tensor, wind_w: Tensor):
+        return compiled(_canonical_state(fs), _canonical(wing_cmd), _canonical(coef_scale), _canonical(wind_w))
+
+    return compiled_step
+
+
+_VEHICLE_FIELDS = tuple(f.name for f in dataclasses.fields(VehicleState))
+
+
+def _canonical_state(fs: FlightState) -> FlightState:
+    """fs with every tensor at its canonical strides (`_canonical`); fs itself when they all are."""
+    v = fs.vehicle
+    vehicle = {name: _canonical(getattr(v, name)) for name in _VEHICLE_FIELDS}
+    chi, step, dur_idx = _canonical(fs.ctrl.chi), _canonical(fs.step), _canonical(fs.dur_idx)
+    if (
+        chi is fs.ctrl.chi
+        and step is fs.step
+        and dur_idx is fs.dur_idx
+        and all(x is getattr(v, name) for name, x in vehicle.items())
+    ):
+        return fs
+    return FlightState(VehicleState(**vehicle), ControllerState(chi=chi), step, dur_idx)
+
+
+def _canonical(x: Tensor) -> Tensor:
+    """x with the exact strides of its component-major layout: (1,) for (N,), (1, N) for (N, k)."""
+    strides = (1,) if x.dim() == 1 else (1, x.shape[0])
+    if x.stride() == strides:
+        return x
+    if (x if x.dim() == 1 else x.mT).is_contiguous():  # same memory order (size-1 dims aside)
+        return x.as_strided(x.shape, strides)
+    return x.contiguous() if x.dim() == 1 else component_major(x)

@@ -2,6 +2,13 @@
 
 Euler angles are ZYX (yaw psi, pitch theta, roll phi) of the FRD body in the NED world, so
 pitch > 0 is nose up.
+
+Layout: every (..., k) vector the simulator makes is stored component-major ("structure of arrays"):
+a contiguous (k, ...) buffer seen as (..., k) (`stack_last`). Shapes and values are those of
+torch.stack(dim=-1); only the memory order differs, so that each component x[..., i] is a contiguous
+run over the envs. Kernels then run vectorized over the envs, eager and compiled (with x, y, z
+interleaved, torch.compile's CPU code falls back to scalar loops and scalar libm calls). The helpers
+accept any layout.
 """
 
 from __future__ import annotations
@@ -9,25 +16,61 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+_NORM_FLOOR_SQ = 1e-30  # norm_last floor squared (fits float32)
+
+
+# ----------------------------------------------------------------------------- layout
+
+
+def stack_last(*components: Tensor) -> Tensor:
+    """torch.stack(components, dim=-1), stored component-major: (...) x k -> (..., k)."""
+    stacked = torch.stack(components)  # (k, ...)
+    return stacked.mT if stacked.dim() == 2 else stacked.movedim(0, -1)  # .mT: the cheaper call for (k, N)
+
+
+def component_major(x: Tensor) -> Tensor:
+    """A component-major copy of x (..., k), same values."""
+    return stack_last(*x.unbind(-1))
+
+
+def norm_last(v: Tensor) -> Tensor:
+    """Euclidean norm over the last dim, (..., k) -> (...): sqrt(sum v_i^2), floored at 1e-15.
+
+    Written as sqrt(v . v): torch.linalg.vector_norm over a component-major last dim takes a
+    slow, non-vectorized path in eager mode (~100x slower at N = 4096). The floor keeps the gradient
+    at v = 0 zero instead of NaN (as vector_norm's); it changes no value above 1e-15.
+    """
+    return torch.sqrt(torch.linalg.vecdot(v, v).clamp_min(_NORM_FLOOR_SQ))
+
+
+def cross(a: Tensor, b: Tensor) -> Tensor:
+    """a x b over the last dim, (..., 3) x (..., 3) -> (..., 3), component-major.
+
+    torch.linalg.cross, restacked: compiled, its own result is laid out row-major (x, y, z
+    interleaved), and the loops that read it then run scalar (measured 1.3x slower per step).
+    """
+    return component_major(torch.linalg.cross(a, b, dim=-1))
+
+
+# ----------------------------------------------------------------------------- quaternions
+
 
 def quat_mul(q1: Tensor, q2: Tensor) -> Tensor:
     """Hamilton product q1 * q2, (..., 4) x (..., 4) -> (..., 4)."""
     w1, x1, y1, z1 = q1.unbind(-1)
     w2, x2, y2, z2 = q2.unbind(-1)
-    return torch.stack(
-        (
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        ),
-        dim=-1,
+    return stack_last(
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
     )
 
 
 def quat_conj(q: Tensor) -> Tensor:
     """Conjugate (inverse of a unit quaternion), (..., 4)."""
-    return q * q.new_tensor((1.0, -1.0, -1.0, -1.0))
+    w, x, y, z = q.unbind(-1)
+    return stack_last(w, -x, -y, -z)
 
 
 def quat_rotate(q: Tensor, v: Tensor) -> Tensor:
@@ -35,34 +78,35 @@ def quat_rotate(q: Tensor, v: Tensor) -> Tensor:
     w = q[..., :1]
     u = q[..., 1:]
     # v' = v + 2 w (u x v) + 2 u x (u x v)
-    t = 2.0 * torch.linalg.cross(u, v, dim=-1)
-    return v + w * t + torch.linalg.cross(u, t, dim=-1)
+    t = 2.0 * cross(u, v)
+    return v + w * t + cross(u, t)
 
 
 def quat_rotate_inverse(q: Tensor, v: Tensor) -> Tensor:
     """Rotate v by q^-1: v_body = R(q)^T v_world."""
     w = q[..., :1]
     u = -q[..., 1:]
-    t = 2.0 * torch.linalg.cross(u, v, dim=-1)
-    return v + w * t + torch.linalg.cross(u, t, dim=-1)
+    t = 2.0 * cross(u, v)
+    return v + w * t + cross(u, t)
 
 
 def quat_exp(rotvec: Tensor) -> Tensor:
     """Unit quaternion of a rotation vector (axis * angle, rad), (..., 3) -> (..., 4).
 
-    Uses sinc so that a zero rotation is exact and differentiable.
+    (cos(a/2), sin(a/2)/a * rotvec), a = |rotvec|: norm_last's floor (1e-15) keeps sin(a/2)/a at its
+    limit 1/2 for a zero rotation, which stays exact and differentiable.
     """
-    angle = torch.linalg.vector_norm(rotvec, dim=-1, keepdim=True)
+    angle = norm_last(rotvec)
     half = 0.5 * angle
-    # sin(half)/angle = 0.5 * sinc(half/pi) with torch.sinc(x) = sin(pi x)/(pi x)
-    scale = 0.5 * torch.sinc(half / torch.pi)
-    return torch.cat((torch.cos(half), rotvec * scale), dim=-1)
+    scale = torch.sin(half) / angle
+    rx, ry, rz = rotvec.unbind(-1)
+    return stack_last(torch.cos(half), rx * scale, ry * scale, rz * scale)
 
 
 def quat_integrate(q: Tensor, ang_vel_b: Tensor, dt: float) -> Tensor:
     """q(t + dt) for a constant body rate: q * exp(omega_b dt), renormalized (as MuJoCo)."""
     q_new = quat_mul(q, quat_exp(ang_vel_b * dt))
-    return q_new / torch.linalg.vector_norm(q_new, dim=-1, keepdim=True)
+    return q_new / torch.sqrt(torch.linalg.vecdot(q_new, q_new)).unsqueeze(-1)  # |q_new| ~ 1: no floor
 
 
 def quat_from_euler(roll: Tensor, pitch: Tensor, yaw: Tensor) -> Tensor:
@@ -70,14 +114,11 @@ def quat_from_euler(roll: Tensor, pitch: Tensor, yaw: Tensor) -> Tensor:
     cr, sr = torch.cos(0.5 * roll), torch.sin(0.5 * roll)
     cp, sp = torch.cos(0.5 * pitch), torch.sin(0.5 * pitch)
     cy, sy = torch.cos(0.5 * yaw), torch.sin(0.5 * yaw)
-    return torch.stack(
-        (
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        ),
-        dim=-1,
+    return stack_last(
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
     )
 
 
@@ -96,14 +137,14 @@ def euler_rates(roll: Tensor, pitch: Tensor, ang_vel_b: Tensor) -> Tensor:
     sr, cr = torch.sin(roll), torch.cos(roll)
     tp, cp = torch.tan(pitch), torch.cos(pitch)
     qs_rc = q * sr + r * cr
-    return torch.stack((p + qs_rc * tp, q * cr - r * sr, qs_rc / cp), dim=-1)
+    return stack_last(p + qs_rc * tp, q * cr - r * sr, qs_rc / cp)
 
 
 def gravity_in_body(q: Tensor) -> Tensor:
     """Unit gravity direction (world +z, NED) in the body frame, (..., 4) -> (..., 3)."""
     w, x, y, z = q.unbind(-1)
     # third row of R^T = third column of R ... R^T e_z
-    return torch.stack((2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)), dim=-1)
+    return stack_last(2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
 
 
 def quat_canonical(q: Tensor) -> Tensor:
