@@ -47,7 +47,8 @@ class BenchArgs:
     device: str = "cpu"
     """torch device."""
     malloc_tuning: bool = False
-    """Run the workers with the glibc malloc settings of MALLOC_TUNING (measured on 2 CPU cores: no gain)."""
+    """Run the workers with the glibc malloc settings of MALLOC_TUNING (on the 2-core CPU: 0-19 % faster,
+    inside the machine's noise; README, Speed)."""
     json: bool = False
     """Print {"results": [...]} as JSON."""
 
