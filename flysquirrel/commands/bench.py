@@ -47,8 +47,8 @@ class BenchArgs:
     device: str = "cpu"
     """torch device."""
     malloc_tuning: bool = False
-    """Run the workers with the glibc malloc settings of MALLOC_TUNING (on the 2-core CPU: 0-19 % faster,
-    inside the machine's noise; README, Speed)."""
+    """Run the workers with the glibc malloc settings of MALLOC_TUNING (on the 2-core CPU: no effect
+    beyond the machine's noise; README, Speed)."""
     json: bool = False
     """Print {"results": [...]} as JSON."""
 

@@ -44,12 +44,14 @@ def norm_last(v: Tensor) -> Tensor:
 
 
 def cross(a: Tensor, b: Tensor) -> Tensor:
-    """a x b over the last dim, (..., 3) x (..., 3) -> (..., 3), component-major.
+    """a x b over the last dim, (..., 3) x (..., 3) -> (..., 3).
 
-    torch.linalg.cross, restacked: compiled, its own result is laid out row-major (x, y, z
-    interleaved), and the loops that read it then run scalar (measured 1.3x slower per step).
+    Under torch.compile the result is restacked component-major: inductor lays torch.linalg.cross's
+    own result out row-major (x, y, z interleaved), and the loops that read it then run scalar
+    (~1.3x slower per step). Only the memory order differs; eager skips the three extra calls.
     """
-    return component_major(torch.linalg.cross(a, b, dim=-1))
+    c = torch.linalg.cross(a, b, dim=-1)
+    return component_major(c) if torch.compiler.is_compiling() else c
 
 
 # ----------------------------------------------------------------------------- quaternions
