@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import tyro
@@ -32,8 +33,11 @@ MALLOC_TUNING = {
 class BenchArgs:
     """Benchmarks. `sim`: env-steps/s of controller + mixer + motors + servos + aero + dynamics."""
 
-    target: tyro.conf.Positional[Literal["sim"]] = "sim"
-    """What to measure."""
+    target: tyro.conf.Positional[Literal["sim", "pretrain"]] = "sim"
+    """What to measure: `sim` (the step) or `pretrain` (training windows/s, `act` latency at B = 4096,
+    wall time of the `default` preset to its validation target)."""
+    data: Path | None = None
+    """`pretrain` only: a demonstration file (default: a synthetic 909-trajectory file)."""
     num_envs: tuple[int, ...] = (1, 256, 4096)
     """Batch sizes N."""
     substeps: tuple[int, ...] = (1, 2)
@@ -56,6 +60,12 @@ class BenchArgs:
 def run(args: BenchArgs) -> int:
     if args.threads < 1 or args.seconds <= 0:
         raise ConfigError("--threads must be >= 1 and --seconds > 0")
+    if args.target == "pretrain":
+        from flysquirrel.commands.pretrain import bench_pretrain
+
+        result = bench_pretrain(args.data, threads=args.threads)
+        print(json.dumps(result, indent=2) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
+        return 0
     env = {**os.environ, **(MALLOC_TUNING if args.malloc_tuning else {})}
     results = []
     for mode in args.modes:
