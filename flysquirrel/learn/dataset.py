@@ -20,7 +20,6 @@ window and the RL environment pads its first steps the same way.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -31,6 +30,7 @@ import torch
 from torch import Tensor
 
 from flysquirrel.errors import ConfigError, DataError
+from flysquirrel.io import atomic_path
 
 SCHEMA = "flysquirrel.demos/1"
 FPS = 240.0
@@ -115,9 +115,7 @@ def write_demos(
     frames: str = FRAMES,
 ) -> None:
     """Write a schema-SCHEMA file atomically (temp file + os.replace)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with h5py.File(tmp, "w") as f:
+    with atomic_path(Path(path)) as tmp, h5py.File(tmp, "w") as f:
         data = f.create_group("data")
         meta = {
             "fps": FPS,
@@ -140,7 +138,6 @@ def write_demos(
             g["obs/pos_w"] = np.asarray(tr.pos_w, dtype=np.float32)
             g["obs/quat_wb"] = np.asarray(tr.quat_wb, dtype=np.float32)
             g["actions"] = np.asarray(tr.action, dtype=np.float32)
-    os.replace(tmp, path)
 
 
 @dataclass(frozen=True)

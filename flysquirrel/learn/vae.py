@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +28,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from flysquirrel.errors import ConfigError, DataError
+from flysquirrel.io import atomic_path
 from flysquirrel.learn.dataset import HISTORY, STATE_DIM, STATE_NAMES
 
 KIND = "flysquirrel.vae/1"
@@ -233,13 +233,8 @@ class TransformerVae(nn.Module):
 
 def atomic_save(obj: object, path: Path) -> None:
     """torch.save to a temp file in the same folder, then os.replace: a reader never sees half a file."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as f:
-        torch.save(obj, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    with atomic_path(Path(path)) as tmp:
+        torch.save(obj, tmp)
 
 
 def checkpoint_dict(model: TransformerVae, metrics: dict | None = None) -> dict:
