@@ -177,6 +177,12 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
             obs = self.history_buf.reshape(self.num_envs, -1).clone()
         return obs, reward, end, truncated, info
 
+    def set_wind_w(self, wind_w: Tensor) -> None:
+        """Wind in the world frame from the next step on, m/s: (3,) for all envs or (N, 3) per env
+        (time-varying gusts: call it before each step)."""
+        w = torch.as_tensor(wind_w, device=self.device, dtype=self.dtype)
+        self._wind_w = w.expand(self.num_envs, 3).contiguous()
+
     # ------------------------------------------------------------------ internals
 
     def _reward_terms(
