@@ -12,7 +12,7 @@ from typing import Annotated, Union
 
 import tyro
 
-from flysquirrel.commands import bench, calibrate, demos, demos_import, fly, pretrain, reproduce, wing
+from flysquirrel.commands import bench, calibrate, demos, demos_import, fly, pretrain, reproduce, train, wing
 from flysquirrel.errors import UserError
 
 # (command path, args dataclass, runner); a two-word path is a nested subcommand.
@@ -26,6 +26,7 @@ COMMANDS = [
     (("demos", "augment"), demos.AugmentArgs, demos.run_augment),
     (("demos", "show"), demos.ShowArgs, demos.run_show),
     (("pretrain",), pretrain.PretrainArgs, pretrain.run),
+    (("train",), train.TrainArgs, train.run),
     (("reproduce",), reproduce.ReproduceArgs, reproduce.run),
 ]
 

@@ -1,0 +1,120 @@
+"""`flysquirrel train`: residual (or naive) PPO for one reference duration (paper §III-B; SPEC §8).
+
+Also `bench_train` for `flysquirrel bench train`: the wall time of one PPO iteration and where it goes.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from flysquirrel.errors import ConfigError
+
+RUN_FILES = ("checkpoint.pt", "policy.pt", "metrics.csv", "summary.json", "config.json", "tb")
+
+
+@dataclass(frozen=True)
+class TrainArgs:
+    """Train the wing controller with PPO on rsl_rl (residual on top of the pretrained base, or naive)."""
+
+    mode: Literal["residual", "naive"] = "residual"
+    """'residual': a = clip(a_base + c_aux tanh(a_aux), 0, 1) on the frozen base; 'naive': a = sigmoid(a_aux)."""
+    duration: float = 2.3
+    """Reference duration T, s (the paper: 2.0, 2.3, 2.6; others need --c-aux)."""
+    base: Path | None = None
+    """Base policy (model.pt from `flysquirrel pretrain`); required for --mode residual."""
+    preset: Literal["default", "paper", "smoke"] = "default"
+    """'paper': 4096 envs, 12-step rollouts, minibatch 8192 (a GPU); 'default': this 2-core CPU (~2 min);
+    'smoke': seconds, for tests."""
+    out: Path | None = None
+    """Run folder (default runs/train/<mode>-T<duration>)."""
+    resume: bool = False
+    """Continue from the run folder's last checkpoint (same flags); ends where an uninterrupted run would."""
+    force: bool = False
+    """Replace an earlier run in --out."""
+    seed: int = 0
+    iterations: int | None = None
+    """Override the preset's PPO iterations."""
+    num_envs: int | None = None
+    """Override the preset's number of parallel drones (keep num_envs x steps a multiple of the minibatch)."""
+    c_aux: float | None = None
+    """Override the residual scale (paper: 0.75, 0.75, 1.0 for 2.0, 2.3, 2.6 s)."""
+    device: str = "cpu"
+    """'cpu' or 'cuda'; under torchrun each rank takes cuda:LOCAL_RANK (CPU ranks use gloo)."""
+    threads: int | None = None
+    """torch CPU threads (None: torch's default)."""
+    progress: bool = True
+    """Show the progress bar."""
+
+
+def default_out(mode: str, duration: float) -> Path:
+    return Path("runs/train") / f"{mode}-T{duration:.2f}"
+
+
+def run_folder(args: TrainArgs) -> Path:
+    out = Path(args.out) if args.out is not None else default_out(args.mode, args.duration)
+    if args.resume and args.force:
+        raise ConfigError("--resume and --force exclude each other; keep one")
+    existing = [name for name in RUN_FILES if (out / name).exists()]
+    if existing and not args.resume:
+        if not args.force:
+            raise ConfigError(
+                f"run folder {out} already holds a run ({existing[0]}); pass --resume to continue it, "
+                "--force to replace it, or pick another --out"
+            )
+        for name in existing:
+            p = out / name
+            shutil.rmtree(p) if p.is_dir() else p.unlink()
+    return out
+
+
+def run(args: TrainArgs) -> int:
+    import json
+
+    import torch
+
+    from flysquirrel.io import write_json
+    from flysquirrel.learn.train import preset_config, train
+
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ConfigError(f"--threads must be >= 1, got {args.threads}")
+        torch.set_num_threads(args.threads)
+    if args.mode == "residual" and args.base is None:
+        raise ConfigError("--mode residual needs --base PATH (a model.pt from `flysquirrel pretrain`)")
+    if args.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"--device {args.device}: CUDA is not available here; use --device cpu")
+    cfg = preset_config(
+        args.preset,
+        mode=args.mode,
+        duration_s=args.duration,
+        seed=args.seed,
+        iterations=args.iterations,
+        num_envs=args.num_envs,
+        c_aux=args.c_aux,
+        device=args.device,
+    )
+    base = args.base if args.mode == "residual" else None
+    if base is not None:
+        from flysquirrel.learn.vae import load_base_policy
+
+        load_base_policy(base)  # a wrong file fails here, before the run folder is touched
+    import os
+
+    rank = int(os.environ.get("RANK", "0"))  # under torchrun only rank 0 prepares and writes the folder
+    out = run_folder(args) if rank == 0 else Path(args.out or default_out(args.mode, args.duration))
+    if not args.resume and rank == 0:
+        from flysquirrel.learn.train import config_json
+
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "config.json", json.loads(config_json(cfg, base)))
+    result = train(cfg, out=out, base_path=base, resume=args.resume, progress=args.progress)
+    last = result.last
+    print(
+        f"train: {args.mode} T = {args.duration} s, {result.iterations} iterations in {result.wall_s:.0f} s; "
+        f"last v_B {last.get('v_B', float('nan')):.3f}, v_E {last.get('v_E', float('nan')):.3f}, "
+        f"v_B - v_E {last.get('decreased_velocity', float('nan')):.3f} m/s -> {out / 'policy.pt'}"
+    )
+    return 0

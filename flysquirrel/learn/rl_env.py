@@ -1,0 +1,153 @@
+"""The wing task as rsl_rl sees it: `FlySquirrelVecEnv` behind rsl_rl's `VecEnv`, with the action wrapper.
+
+PPO samples, stores and scores only the pre-squash residual a_aux (N, 1); this wrapper turns it into the
+wing command once per step:
+    residual  a_t = clip(a_dec + c_aux tanh(a_aux), 0, 1), a_dec = frozen base (inference mode, batched)
+    naive     a_t = sigmoid(a_aux)
+so the log-prob ratio PPO computes is exact (no squashing Jacobian, nothing stochastic outside the
+Gaussian) and no minibatch re-runs the transformer.
+
+Episodes all start together after a reset; `stagger()` desynchronizes them once at the start (each env
+is reset at its own random step of a warm-up episode), so every 12-step rollout mixes all phases of
+the manoeuvre instead of the whole batch seeing the same 0.05 s of it.
+"""
+
+from __future__ import annotations
+
+import time
+
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+from torch import Tensor
+
+from flysquirrel.env import FlySquirrelVecEnv
+from flysquirrel.learn.dataset import HISTORY, STATE_DIM
+from flysquirrel.learn.vae import TransformerVae
+from flysquirrel.learn.wing_policy import compose_naive, compose_residual
+
+EPISODE_KEYS = ("v_B", "v_E", "decreased_velocity", "return", "mean_action_accel")
+
+
+class WingTaskEnv(VecEnv):
+    """rsl_rl VecEnv over the batched drone env; observation group "policy" (N, 36)."""
+
+    def __init__(
+        self, env: FlySquirrelVecEnv, *, mode: str, base: TransformerVae | None = None, c_aux: float = 0.75
+    ) -> None:
+        if mode == "residual" and base is None:
+            raise ValueError("residual mode needs a base policy")
+        self.env, self.mode, self.base, self.c_aux = env, mode, base, float(c_aux)
+        self.num_envs = env.num_envs
+        self.num_actions = 1
+        self.device = env.device
+        self.max_episode_length = int(env.model.num_steps.max())
+        self.cfg = {"env": repr(env.cfg)}
+        n = self.num_envs
+        self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=self.device)
+        self._obs, _ = env.reset()
+        self._return = torch.zeros(n, device=self.device)
+        self._accel_sum = torch.zeros(n, device=self.device)
+        self.finished: dict[str, list[Tensor]] = {k: [] for k in EPISODE_KEYS}
+        self.term_sums = {k: 0.0 for k in ("speed_at_b", "speed_decrease", "action_rate")}
+        self.base_time_s = 0.0  # wall time spent in the frozen base (benchmarks)
+        self.env_time_s = 0.0
+
+    # ------------------------------------------------------------------ rsl_rl VecEnv API
+
+    def get_observations(self) -> TensorDict:
+        return TensorDict({"policy": self._obs}, batch_size=[self.num_envs], device=self.device)
+
+    def step(self, actions: Tensor) -> tuple[TensorDict, Tensor, Tensor, dict]:
+        wing = self.compose(actions.reshape(self.num_envs), self._obs)
+        t0 = time.perf_counter()
+        step_before = self.env.fs.step
+        step_b = self.env.model.step_b[self.env.fs.dur_idx]
+        obs, reward, term, trunc, info = self.env.step(wing)
+        self.env_time_s += time.perf_counter() - t0
+        for k, v in info["reward_terms"].items():
+            self.term_sums[k] += float(v.sum())
+        self._return += reward
+        self._accel_sum += wing * (step_before < step_b)
+        self.episode_length_buf += 1
+        done = term | trunc
+        extras: dict = {"time_outs": trunc}
+        if "episode" in info:
+            ended = info["_episode"]
+            for k in ("v_B", "v_E", "decreased_velocity"):
+                self.finished[k].append(info["episode"][k][ended])
+            self.finished["return"].append(self._return[ended])
+            self.finished["mean_action_accel"].append((self._accel_sum / step_b.to(self._accel_sum.dtype))[ended])
+            self._return = torch.where(ended, 0.0, self._return)
+            self._accel_sum = torch.where(ended, 0.0, self._accel_sum)
+            self.episode_length_buf = torch.where(ended, 0, self.episode_length_buf)
+            final = info["final_obs"]
+            extras["final_obs"] = TensorDict({"policy": final}, batch_size=[self.num_envs], device=self.device)
+        self._obs = obs
+        return self.get_observations(), reward, done.to(torch.long), extras
+
+    # ------------------------------------------------------------------ the action wrapper
+
+    def compose(self, raw: Tensor, obs: Tensor) -> Tensor:
+        """Pre-squash residual (N,) and the observation (N, 36) -> wing command (N,) in [0, 1]."""
+        if self.mode == "naive":
+            return compose_naive(raw)
+        t0 = time.perf_counter()
+        base_action = self.base_action(obs)
+        self.base_time_s += time.perf_counter() - t0
+        return compose_residual(base_action, raw, self.c_aux)
+
+    def base_action(self, obs: Tensor) -> Tensor:
+        with torch.inference_mode():
+            return self.base.act(obs.reshape(self.num_envs, HISTORY, STATE_DIM))
+
+    # ------------------------------------------------------------------ bookkeeping
+
+    def stagger(self, generator: torch.Generator) -> None:
+        """Desynchronize the episodes: fly one warm-up episode with zero residual (the base alone, or
+        a = 0.5 for naive) and reset env i at its own random step, so the phases are spread uniformly."""
+        n, steps = self.num_envs, self.max_episode_length
+        reset_at = torch.randint(0, steps, (n,), generator=generator, device=self.device)
+        zero = torch.zeros(n, device=self.device)
+        for k in range(steps):
+            self.step(zero)
+            mask = reset_at == k
+            if bool(mask.any()):
+                self.env._reset_envs(mask)
+                self._obs = self.env.history_buf.reshape(n, -1).clone()
+                self._return = torch.where(mask, 0.0, self._return)
+                self._accel_sum = torch.where(mask, 0.0, self._accel_sum)
+                self.episode_length_buf = torch.where(mask, 0, self.episode_length_buf)
+        self.pop_finished()
+        self.term_sums = dict.fromkeys(self.term_sums, 0.0)
+
+    def pop_finished(self) -> dict[str, Tensor]:
+        """Per-episode stats of the episodes finished since the last call (concatenated)."""
+        out = {k: torch.cat(v) if v else torch.zeros(0, device=self.device) for k, v in self.finished.items()}
+        self.finished = {k: [] for k in EPISODE_KEYS}
+        return out
+
+    def state_dict(self) -> dict:
+        """Everything that decides the next steps (for an exact resume)."""
+        e = self.env
+        return {
+            "fs": e.fs,
+            "coef_scale": e.coef_scale,
+            "prev_action": e.prev_action,
+            "speed_b": e.speed_b,
+            "history_buf": e.history_buf,
+            "wind_w": e._wind_w,
+            "generator": e._gen.get_state(),
+            "obs": self._obs,
+            "return": self._return,
+            "accel_sum": self._accel_sum,
+            "episode_length_buf": self.episode_length_buf,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        e = self.env
+        e.fs, e.coef_scale, e.prev_action = state["fs"], state["coef_scale"], state["prev_action"]
+        e.speed_b, e.history_buf, e._wind_w = state["speed_b"], state["history_buf"], state["wind_w"]
+        e._gen.set_state(state["generator"])
+        self._obs, self._return, self._accel_sum = state["obs"], state["return"], state["accel_sum"]
+        self.episode_length_buf = state["episode_length_buf"]

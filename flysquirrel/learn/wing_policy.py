@@ -1,0 +1,182 @@
+"""The deployable wing controller: 3 stacked states -> wing command a_t in [0, 1] (paper §III-B, SPEC §8).
+
+    residual  a_t = clip(a_dec + c_aux tanh(a_aux), 0, 1)   a_dec: the frozen Transformer-VAE base
+    naive     a_t = sigmoid(a_aux)                           no base
+
+a_aux is the deterministic output (the Gaussian's mean) of the PPO actor: an MLP on the observation
+normalised with the running statistics learned during training. `WingPolicy` holds everything needed
+at deployment (the base too), so one file flies, evaluates and exports to ONNX.
+
+File ``policy.pt``: a plain dict readable with ``torch.load(weights_only=True)``:
+{"kind": "flysquirrel.wingpolicy/1", "mode", "c_aux", "duration_s", "hidden_dims", "activation",
+ "actor": {"mlp": state_dict, "obs_mean", "obs_std", "obs_eps"}, "base": the base's model.pt dict or None,
+ "metrics": {...}}.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+from torch import Tensor, nn
+
+from flysquirrel.errors import DataError
+from flysquirrel.learn.dataset import HISTORY, STATE_DIM
+from flysquirrel.learn.vae import TransformerVae, atomic_save, checkpoint_dict, model_from_checkpoint
+
+KIND = "flysquirrel.wingpolicy/1"
+MODES = ("residual", "naive")
+OBS_DIM = HISTORY * STATE_DIM
+
+
+def compose_residual(base_action: Tensor, raw: Tensor, c_aux: float) -> Tensor:
+    """a_t = clip(a_dec + c_aux tanh(a_aux), 0, 1) (paper eq. for the residual policy)."""
+    return (base_action + c_aux * torch.tanh(raw)).clamp(0.0, 1.0)
+
+
+def compose_naive(raw: Tensor) -> Tensor:
+    """a_t = sigmoid(a_aux): the naive RL policy squashed into the wing range."""
+    return torch.sigmoid(raw)
+
+
+def build_actor_mlp(hidden_dims: Sequence[int], activation: str) -> nn.Module:
+    """The actor's MLP, rsl_rl's own module (so a state_dict from training loads as is)."""
+    from rsl_rl.modules import MLP
+
+    return MLP(OBS_DIM, 1, list(hidden_dims), activation)
+
+
+class WingPolicy(nn.Module):
+    """obs (N, 36) = (s_{t-2}, s_{t-1}, s_t) flattened, oldest first -> a_t (N,). Deterministic."""
+
+    def __init__(
+        self,
+        *,
+        mode: str,
+        c_aux: float,
+        mlp: nn.Module,
+        obs_mean: Tensor,
+        obs_std: Tensor,
+        obs_eps: float,
+        base: TransformerVae | None,
+        duration_s: float | None = None,
+        hidden_dims: Sequence[int] = (128, 64, 32),
+        activation: str = "elu",
+    ) -> None:
+        super().__init__()
+        if mode not in MODES:
+            raise DataError(f"unknown policy mode {mode!r}; use residual or naive")
+        if (mode == "residual") != (base is not None):
+            raise DataError("a residual policy needs a base policy, a naive one has none")
+        self.mode, self.c_aux, self.obs_eps = mode, float(c_aux), float(obs_eps)
+        self.duration_s, self.hidden_dims, self.activation = duration_s, tuple(hidden_dims), activation
+        self.mlp = mlp
+        self.base = base
+        self.register_buffer("obs_mean", obs_mean.reshape(OBS_DIM).clone())
+        self.register_buffer("obs_std", obs_std.reshape(OBS_DIM).clone())
+
+    def residual(self, obs: Tensor) -> Tensor:
+        """The actor's mean a_aux, (N,): rsl_rl's EmpiricalNormalization then the MLP."""
+        return self.mlp((obs - self.obs_mean) / (self.obs_std + self.obs_eps)).reshape(-1)
+
+    def forward(self, obs: Tensor) -> Tensor:
+        raw = self.residual(obs)
+        if self.base is None:
+            return compose_naive(raw)
+        base_action = self.base._decode(
+            self.base._encode(obs.reshape(-1, HISTORY, STATE_DIM), train=False, outputs=1)[0], train=False
+        ).clamp(0.0, 1.0)
+        return compose_residual(base_action, raw, self.c_aux)
+
+    def act(self, windows: Tensor) -> Tensor:
+        """(N, 3, 12) -> (N,), the interface `rollout.policy_wings` flies."""
+        with torch.inference_mode():
+            return self.forward(windows.reshape(-1, OBS_DIM))
+
+
+def policy_dict(policy: WingPolicy, metrics: dict | None = None) -> dict:
+    """The ``policy.pt`` content (plain types and tensors only)."""
+    return {
+        "kind": KIND,
+        "mode": policy.mode,
+        "c_aux": policy.c_aux,
+        "duration_s": policy.duration_s,
+        "hidden_dims": list(policy.hidden_dims),
+        "activation": policy.activation,
+        "actor": {
+            "mlp": {k: v.detach().cpu().clone() for k, v in policy.mlp.state_dict().items()},
+            "obs_mean": policy.obs_mean.detach().cpu().clone(),
+            "obs_std": policy.obs_std.detach().cpu().clone(),
+            "obs_eps": policy.obs_eps,
+        },
+        "base": checkpoint_dict(policy.base) if policy.base is not None else None,
+        "metrics": dict(metrics or {}),
+    }
+
+
+def save_wing_policy(policy: WingPolicy, path: Path, *, metrics: dict | None = None) -> None:
+    """Write ``policy.pt`` atomically."""
+    atomic_save(policy_dict(policy, metrics), Path(path))
+
+
+def wing_policy_from_dict(ckpt: object, path: Path) -> WingPolicy:
+    fix = "point to a policy.pt written by `flysquirrel train`"
+    if not isinstance(ckpt, dict) or ckpt.get("kind") != KIND:
+        kind = ckpt.get("kind") if isinstance(ckpt, dict) else type(ckpt).__name__
+        raise DataError(f"{path}: not a wing-policy file (kind {kind!r}, expected {KIND!r}); {fix}")
+    try:
+        mlp = build_actor_mlp(ckpt["hidden_dims"], ckpt["activation"])
+        mlp.load_state_dict(ckpt["actor"]["mlp"])
+        base = model_from_checkpoint(ckpt["base"], path) if ckpt["base"] is not None else None
+        policy = WingPolicy(
+            mode=ckpt["mode"],
+            c_aux=ckpt["c_aux"],
+            mlp=mlp,
+            obs_mean=ckpt["actor"]["obs_mean"],
+            obs_std=ckpt["actor"]["obs_std"],
+            obs_eps=ckpt["actor"]["obs_eps"],
+            base=base,
+            duration_s=ckpt.get("duration_s"),
+            hidden_dims=ckpt["hidden_dims"],
+            activation=ckpt["activation"],
+        )
+    except (KeyError, TypeError, RuntimeError, ValueError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise DataError(f"{path}: inconsistent wing-policy file ({first}); {fix}") from None
+    policy.eval()
+    policy.requires_grad_(False)
+    return policy
+
+
+def load_wing_policy(path: Path) -> WingPolicy:
+    """Load ``policy.pt`` for flying (eval mode, no grad, CPU)."""
+    path = Path(path)
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise DataError(f"{path}: no such policy file; run `flysquirrel train` or fix the path") from None
+    except Exception as err:  # unpickling errors have many types; all mean "not our file"
+        raise DataError(
+            f"{path}: unreadable as a torch file ({type(err).__name__}); point to a policy.pt from `flysquirrel train`"
+        ) from None
+    return wing_policy_from_dict(ckpt, path)
+
+
+def load_any_policy(path: Path):
+    """A wing-policy file or a base-policy model.pt (both fly through `.act`), by the file's kind."""
+    from flysquirrel.learn.vae import KIND as BASE_KIND
+    from flysquirrel.learn.vae import load_base_policy
+
+    path = Path(path)
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise DataError(f"{path}: no such policy file; fix the path") from None
+    except Exception as err:
+        raise DataError(
+            f"{path}: unreadable as a torch file ({type(err).__name__}); point to a policy.pt or a model.pt"
+        ) from None
+    if isinstance(ckpt, dict) and ckpt.get("kind") == BASE_KIND:
+        return load_base_policy(path)
+    return wing_policy_from_dict(ckpt, path)
