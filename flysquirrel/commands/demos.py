@@ -4,11 +4,14 @@ generate: synthetic pilot flights in the simulator -> what motion capture record
           drone's action log, out/mocap/) -> `demos import` (out/flights/) -> augmentation (out/demos.h5),
           plus out/manifest.json (flight -> duration, pilot, lift/drag draw) and out/summary.json.
 augment:  the same augmentation for a user's import folder (real recordings), with their durations.
-show:     the demonstrators' actions against the reference phases (Fig. 7's human curves).
+show:     the demonstrators' actions against the reference phases (Fig. 7's human curves), optionally
+          with base policies flown closed loop on the same durations, and the opening times vs t_B.
 """
 
 from __future__ import annotations
 
+import json
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -68,12 +71,18 @@ class AugmentArgs:
 
 @dataclass(frozen=True)
 class ShowArgs:
-    """Plot the demonstrators' wing actions (copy 0 of each flight) against the reference phases A-D."""
+    """Plot the demonstrators' wing actions (copy 0 of each flight) against the reference phases A-D, and
+    print when each flight opens the wings (first a >= 0.5) relative to t_B."""
 
     data: Path
     """The demo file (demos.h5)."""
     out: Path = Path("demos.png")
     """The figure (PNG)."""
+    policy: tuple[Path, ...] = ()
+    """Base policies (`model.pt` of `flysquirrel pretrain`), each flown closed loop with nominal lift/drag
+    on every duration of the demo file and drawn over the pilots; e.g. --policy runs/pretrain/model.pt."""
+    json: bool = False
+    """Print the opening-time table as JSON (else text)."""
 
 
 def _refuse(paths: list[Path], force: bool) -> None:
@@ -154,9 +163,127 @@ def run_augment(args: AugmentArgs) -> int:
     return 0
 
 
-def run_show(args: ShowArgs) -> int:
-    """Draw the demonstrators' actions; prints the figure's path."""
-    from flysquirrel.plots.demos import plot_demos
+def fly_policy_curves(path: Path, durations_s: tuple[float, ...], *, label: str) -> tuple[list, dict]:
+    """Fly a base policy closed loop, nominal coefficients, one drone per duration (batched): its action
+    curves (plots.demos.PolicyCurve) and its metrics per env (rollout.fly_episode)."""
+    import numpy as np
 
-    print(f"wrote {plot_demos(args.data, args.out)}")
+    from flysquirrel.config import FlightConfig
+    from flysquirrel.env import EnvConfig, FlySquirrelVecEnv
+    from flysquirrel.learn.vae import load_base_policy
+    from flysquirrel.plots.demos import PolicyCurve
+    from flysquirrel.rollout import fly_episode, policy_wings
+
+    model = load_base_policy(path)
+    env = FlySquirrelVecEnv(
+        EnvConfig(num_envs=len(durations_s), durations_s=durations_s, randomize_coefs=False), FlightConfig()
+    )
+    metrics, log = fly_episode(env, policy_wings(model, env), seed=0)
+    curves = []
+    for i, duration in enumerate(durations_s):  # env i flies durations_s[i]; later steps are a new episode
+        k = int(env.model.num_steps[i])
+        curves.append(PolicyCurve(label, duration, log.time_s[:k], log.wing_cmd[i, :k].astype(np.float64)))
+    return curves, metrics
+
+
+def _num(x: float) -> float | None:
+    return None if math.isnan(x) else float(x)
+
+
+def _manifest_times(data: Path) -> dict[str, float]:
+    """flight -> first time the pilot's stick left 0, relative to t_B, from a `demos generate` manifest.json
+    beside the demo file (synthetic pilots only; recordings have none)."""
+    path = Path(data).parent / "manifest.json"
+    if not path.is_file():
+        return {}
+    try:
+        return {f["name"]: float(f["open_minus_t_b_s"]) for f in json.loads(path.read_text())["flights"]}
+    except (KeyError, TypeError, ValueError, json.JSONDecodeError):
+        return {}  # not ours: the table simply has no stick column
+
+
+def opening_table(data: Path, groups: dict, curves: list, metrics: dict[str, dict], paths: dict[str, Path]) -> dict:
+    """The opening times (first a >= 0.5) relative to t_B of every pilot flight and policy, per duration."""
+    import numpy as np
+
+    from flysquirrel.plots.demos import OPEN_THRESHOLD, opening_time, times_for
+
+    stick = _manifest_times(data)
+    rows = []
+    for i, (duration, records) in enumerate(groups.items()):
+        t_b = times_for(duration).t_b
+        pilots = []
+        for flight, t, a in records:
+            o = opening_time(t, a, t_b_s=t_b)
+            pilots.append({"flight": flight, "open_rel_b_s": _num(o.rel_b_s), "opened_before_recording":
+                           o.before_recording, "recording_start_rel_b_s": o.recording_start_rel_b_s,
+                           "stick_moves_rel_b_s": stick.get(flight)})
+        known = [p["open_rel_b_s"] for p in pilots]
+        policies = []
+        for label, m in metrics.items():
+            curve = next(c for c in curves if c.label == label and c.duration_s == duration)
+            o = opening_time(curve.time_s, curve.action, t_b_s=t_b)
+            policies.append({"label": label, "path": str(paths[label]), "open_rel_b_s": _num(o.rel_b_s),
+                             **{k: float(m[k][i]) for k in ("v_B", "v_E", "decreased_velocity",
+                                                            "mean_action_accel")}})
+        rows.append({"duration_s": duration, "t_b_s": t_b, "pilots": pilots,
+                     "pilots_mean_open_rel_b_s": None if None in known else float(np.mean(known)),
+                     "policies": policies})
+    return {"data": str(data), "threshold": OPEN_THRESHOLD, "durations": rows}
+
+
+def _fmt(x: float | None) -> str:
+    return "   n/a" if x is None else f"{x:+.3f}"
+
+
+def print_opening_table(table: dict) -> None:
+    print(f"wing opening (first a >= {table['threshold']}) relative to t_B, s (negative = before the end of "
+          "acceleration):")
+    for row in table["durations"]:
+        print(f"  T = {row['duration_s']:g} s (t_B = {row['t_b_s']:.3f} s)")
+        for p in row["pilots"]:
+            note = ""
+            if p["opened_before_recording"]:
+                note = f"  opened before the take starts (at {p['recording_start_rel_b_s']:+.3f})"
+            if p["stick_moves_rel_b_s"] is not None:
+                note += f"  stick leaves 0 at {p['stick_moves_rel_b_s']:+.3f}"
+            print(f"    pilot {p['flight']:<10} {_fmt(p['open_rel_b_s'])}{note}")
+        print(f"    pilots' mean     {_fmt(row['pilots_mean_open_rel_b_s'])}")
+        for p in row["policies"]:
+            print(f"    base {p['label']:<11} {_fmt(p['open_rel_b_s'])}  (closed loop, nominal coefs: "
+                  f"v_B {p['v_B']:.3f}, v_B - v_E {p['decreased_velocity']:.3f} m/s)")
+
+
+def _labels(paths: tuple[Path, ...]) -> dict[str, Path]:
+    """Legend label -> path: the run folder's name, made unique with #2, #3 ..."""
+    out: dict[str, Path] = {}
+    for p in paths:
+        base = Path(p).parent.name or Path(p).stem
+        label, k = base, 2
+        while label in out:
+            label, k = f"{base}#{k}", k + 1
+        out[label] = Path(p)
+    return out
+
+
+def run_show(args: ShowArgs) -> int:
+    """Draw the demonstrators' actions (and flown policies); prints the opening-time table."""
+    from flysquirrel.learn.vae import load_base_policy
+    from flysquirrel.plots.demos import plot_demos, read_originals
+
+    groups = read_originals(args.data)  # fail fast on a bad demo file or policy, before any flight
+    paths = _labels(args.policy)
+    for p in paths.values():
+        load_base_policy(p)
+    curves, metrics = [], {}
+    for label, p in paths.items():
+        c, metrics[label] = fly_policy_curves(p, tuple(groups), label=label)
+        curves += c
+    table = opening_table(args.data, groups, curves, metrics, paths)
+    table["figure"] = str(plot_demos(args.data, args.out, policies=curves))
+    if args.json:
+        print(json.dumps(table, indent=2))
+    else:
+        print_opening_table(table)
+        print(f"wrote {table['figure']}")
     return 0

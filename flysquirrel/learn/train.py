@@ -16,8 +16,8 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
-import json
 import io
+import json
 import math
 import os
 import time
@@ -273,8 +273,12 @@ def train(
     alg.train_mode()
     t_start = time.perf_counter()
     bar = tqdm(
-        total=cfg.iterations, initial=start_it, disable=not progress or rank != 0, desc=f"{cfg.mode} T={cfg.duration_s}",
-        unit="it", dynamic_ncols=True,
+        total=cfg.iterations,
+        initial=start_it,
+        disable=not progress or rank != 0,
+        desc=f"{cfg.mode} T={cfg.duration_s}",
+        unit="it",
+        dynamic_ncols=True,
     )
     row: dict = history[-1] if history else {}
     for it in range(start_it, cfg.iterations):
