@@ -33,9 +33,14 @@ MALLOC_TUNING = {
 class BenchArgs:
     """Benchmarks. `sim`: env-steps/s of controller + mixer + motors + servos + aero + dynamics."""
 
-    target: tyro.conf.Positional[Literal["sim", "pretrain"]] = "sim"
-    """What to measure: `sim` (the step) or `pretrain` (training windows/s, `act` latency at B = 4096,
-    wall time of the `default` preset to its validation target)."""
+    target: tyro.conf.Positional[Literal["sim", "pretrain", "train"]] = "sim"
+    """What to measure: `sim` (the step), `pretrain` (training windows/s, `act` latency at B = 4096,
+    wall time of the `default` preset to its validation target) or `train` (one PPO iteration at the
+    largest --num-envs, residual vs naive, split into env / base / rest of rollout / update)."""
+    base: Path | None = None
+    """`train` only: the base policy model.pt (default: a random one of the paper's size; same cost)."""
+    iterations: int = 3
+    """`train` only: measured PPO iterations per mode (after one warm-up iteration)."""
     data: Path | None = None
     """`pretrain` only: a demonstration file (default: a synthetic 909-trajectory file)."""
     num_envs: tuple[int, ...] = (1, 256, 4096)
@@ -65,6 +70,22 @@ def run(args: BenchArgs) -> int:
 
         result = bench_pretrain(args.data, threads=args.threads)
         print(json.dumps(result, indent=2) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
+        return 0
+    if args.target == "train":
+        from flysquirrel.commands.train import bench_train
+
+        result = bench_train(num_envs=max(args.num_envs), iterations=args.iterations, base=args.base,
+                             threads=args.threads)
+        if args.json:
+            print(json.dumps(result, indent=2))
+        else:
+            for mode, r in result["modes"].items():
+                print(
+                    f"{mode:8s} N={result['num_envs']}: {r['iteration_s']:.3f} s/iteration = env {r['env_s']:.3f} + "
+                    f"base {r['base_s']:.3f} + rest of rollout {r['rollout_other_s']:.3f} + update {r['update_s']:.3f} "
+                    f"({r['env_steps_per_s']:,.0f} env-steps/s)"
+                )
+            print(f"residual / naive iteration time: {result['residual_over_naive']:.2f}x (target <= 1.5x)")
         return 0
     env = {**os.environ, **(MALLOC_TUNING if args.malloc_tuning else {})}
     results = []

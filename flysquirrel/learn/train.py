@@ -203,6 +203,7 @@ class TrainResult:
     iterations: int
     wall_s: float
     last: dict
+    history: list
 
 
 def train(
@@ -342,7 +343,7 @@ def train(
         write_json(out / "summary.json", summary)
     if multi and torch.distributed.is_initialized():
         torch.distributed.destroy_process_group()
-    return TrainResult(out=out, iterations=cfg.iterations, wall_s=wall, last=row)
+    return TrainResult(out=out, iterations=cfg.iterations, wall_s=wall, last=row, history=history)
 
 
 def _load_checkpoint(path: Path, cfg: TrainConfig) -> dict:

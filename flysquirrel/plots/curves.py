@@ -1,0 +1,63 @@
+"""Learning curves of the PPO runs (residual and naive, one per duration): one panel per metric.
+
+curves[run_name] = {"iteration": [...], "reward": [...], "decreased_velocity": [...], "v_B": [...]};
+any metric may be missing (a panel is drawn for each metric that some run has), "iteration" defaults
+to 0, 1, 2, ... Reads only the lists given (the training metrics files, parsed by the caller).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from flysquirrel.errors import DataError
+from flysquirrel.io import atomic_path
+
+KNOWN_METRICS = {
+    "reward": "mean episode reward",
+    "decreased_velocity": "v_B - v_E [m/s]",
+    "v_B": "v_B [m/s]",
+}
+"""Panel order and y labels; other metric keys follow in the order the runs give them."""
+
+
+def metric_keys(curves: dict[str, dict[str, list[float]]]) -> list[str]:
+    """Metrics present in any run: the known ones first, then the others in first-seen order."""
+    seen = [k for run in curves.values() for k in run if k != "iteration"]
+    return [k for k in KNOWN_METRICS if k in seen] + list(dict.fromkeys(k for k in seen if k not in KNOWN_METRICS))
+
+
+def plot_learning_curves(curves: dict[str, dict[str, list[float]]], path: Path) -> Path:
+    """Write the PNG (atomically) to `path` and return it; one line per run in every panel it has."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    metrics = metric_keys(curves)
+    if not metrics:
+        raise DataError("learning-curve figure: no run has a metric; pass e.g. {'run': {'reward': [...]}}")
+    fig, axes = plt.subplots(len(metrics), 1, figsize=(6.5, 2.2 * len(metrics) + 0.4), sharex=True,
+                             squeeze=False, constrained_layout=True)
+    handles = {}
+    for i, (run, series) in enumerate(curves.items()):
+        for ax, key in zip(axes[:, 0], metrics, strict=True):
+            if key not in series:
+                continue
+            y = np.asarray(series[key], dtype=np.float64)
+            x = np.asarray(series.get("iteration", np.arange(len(y))), dtype=np.float64)
+            if x.shape != y.shape or y.ndim != 1:
+                raise DataError(f"learning curve {run!r}: {key} has {y.shape} values for {x.shape} iterations; "
+                                "give one value per iteration")
+            (handles[run],) = ax.plot(x, y, color=f"C{i}", lw=1.2, label=run)
+    for ax, key in zip(axes[:, 0], metrics, strict=True):
+        ax.set_ylabel(KNOWN_METRICS.get(key, key), fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=min(4, len(handles)), fontsize=7)
+    axes[-1, 0].set_xlabel("PPO iteration")
+    fig.suptitle("learning curves", fontsize=10)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
+    return Path(path)
