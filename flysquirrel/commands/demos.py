@@ -83,6 +83,9 @@ class ShowArgs:
     on every duration of the demo file and drawn over the pilots; e.g. --policy runs/pretrain/model.pt."""
     json: bool = False
     """Print the opening-time table as JSON (else text)."""
+    threads: int | None = 1
+    """torch CPU threads for the policy flights (None: torch's default). 1 is fastest: one drone per
+    duration is far too small to split, and on a busy 2-core machine 2 threads flew 7-15x slower."""
 
 
 def _refuse(paths: list[Path], force: bool) -> None:
@@ -250,7 +253,7 @@ def print_opening_table(table: dict) -> None:
             print(f"    pilot {p['flight']:<10} {_fmt(p['open_rel_b_s'])}{note}")
         print(f"    pilots' mean     {_fmt(row['pilots_mean_open_rel_b_s'])}")
         for p in row["policies"]:
-            print(f"    base {p['label']:<11} {_fmt(p['open_rel_b_s'])}  (closed loop, nominal coefs: "
+            print(f"    policy {p['label']:<9} {_fmt(p['open_rel_b_s'])}  (closed loop, nominal coefs: "
                   f"v_B {p['v_B']:.3f}, v_B - v_E {p['decreased_velocity']:.3f} m/s)")
 
 
@@ -271,6 +274,12 @@ def run_show(args: ShowArgs) -> int:
     from flysquirrel.learn.vae import load_base_policy
     from flysquirrel.plots.demos import plot_demos, read_originals
 
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ConfigError(f"--threads must be >= 1, got {args.threads}")
+        import torch
+
+        torch.set_num_threads(args.threads)
     groups = read_originals(args.data)  # fail fast on a bad demo file or policy, before any flight
     paths = _labels(args.policy)
     for p in paths.values():

@@ -47,12 +47,14 @@ class TrainConfig:
     """PPO iterations."""
     minibatch_size: int = 8192
     """Samples per minibatch (paper: 8192); num_envs * steps_per_env must be a multiple."""
-    epochs: int = 5
-    """Passes over each rollout."""
-    learning_rate: float = 3e-4
-    """Initial Adam learning rate (adapted to desired_kl)."""
-    desired_kl: float = 0.01
-    """Target KL of rsl_rl's adaptive learning-rate schedule."""
+    epochs: int = 8
+    """Passes over each rollout (rl_games' mini-epochs: 8)."""
+    learning_rate: float = 1e-3
+    """Initial Adam learning rate, adapted to desired_kl (rl_games default 1e-3)."""
+    desired_kl: float = 0.016
+    """Target KL of rsl_rl's adaptive learning-rate schedule (rl_games default 0.016)."""
+    value_loss_coef: float = 2.0
+    """Weight of the value loss (rl_games default 2)."""
     gamma: float = 0.99
     """Discount per control step; the dense telescoped reward carries the credit to early steps."""
     lam: float = 0.95
@@ -114,8 +116,8 @@ class TrainConfig:
 # paper: the paper's scale (a GPU); default: this 2-core CPU, ~2 min per policy, which still learns the
 # behaviour; smoke: tests and CI.
 PRESETS: dict[str, dict] = {
-    "paper": dict(num_envs=4096, steps_per_env=12, minibatch_size=8192, iterations=1500, epochs=5),
-    "default": dict(num_envs=512, steps_per_env=24, minibatch_size=3072, iterations=200, epochs=4),
+    "paper": dict(num_envs=4096, steps_per_env=12, minibatch_size=8192, iterations=1500),
+    "default": dict(num_envs=256, steps_per_env=24, minibatch_size=1536, iterations=150, epochs=5),
     "smoke": dict(num_envs=32, steps_per_env=12, minibatch_size=128, iterations=4, epochs=2,
                   critic_warmup_iterations=1, save_interval=1),
 }
@@ -153,7 +155,7 @@ def rsl_rl_config(cfg: TrainConfig) -> dict:
             "clip_param": cfg.clip_param,
             "gamma": cfg.gamma,
             "lam": cfg.lam,
-            "value_loss_coef": 1.0,
+            "value_loss_coef": cfg.value_loss_coef,
             "entropy_coef": cfg.entropy_coef,
             "learning_rate": cfg.learning_rate,
             "max_grad_norm": 1.0,

@@ -132,7 +132,7 @@ def plot_demos(
                         lw=3.0, alpha=0.9, label=f"base policy ({curve.label})")
         times = times_for(duration, trajectory)
         mark_states(ax, times)
-        ax.axvline(times.t_b, color="C3", lw=1.0, zorder=0)  # t_B, what the opening times are measured from
+        ax.axvline(times.t_b, color="0.2", lw=1.0, zorder=0)  # t_B, what the opening times are measured from
         ax.axvspan(0.0, times.t_b, color="C3", alpha=0.06, lw=0)  # acceleration: the wings should be folded
         ax.axhline(OPEN_THRESHOLD, color="0.5", lw=0.6, ls=":")  # the opening-time threshold
         ax.set_xlim(0.0, times.t_end)
