@@ -28,6 +28,7 @@ COMMANDS = [
     (("pretrain",), pretrain.PretrainArgs, pretrain.run),
     (("train",), train.TrainArgs, train.run),
     (("reproduce",), reproduce.ReproduceArgs, reproduce.run),
+    (("report",), reproduce.ReportArgs, reproduce.run_report),
 ]
 
 

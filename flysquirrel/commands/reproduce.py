@@ -1,10 +1,8 @@
-"""`flysquirrel reproduce`: the paper's results into a run folder and a report.
+"""`flysquirrel reproduce`: the paper's pipeline, its tables and figures, and more, into one run folder.
 
-Stages so far (later stages - demonstrations, pretraining, residual RL - extend this list):
-  simulator   the three references flown with the wings folded (nominal), opened at B and always
-              open, nominal coefficients and `episodes` randomized ones -> results/simulator.json,
-              figures/fig6-T*.png
-  report      report.md, built from the results files only
+Stages (flysquirrel.pipeline.steps) talk through files in the run folder; a rerun skips the stages whose
+settings and input files are unchanged, and an interrupted run continues where it stopped (a training
+stage resumes from its own checkpoint). `flysquirrel report DIR` rebuilds the report from results.json.
 """
 
 from __future__ import annotations
@@ -13,49 +11,177 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-PRESETS = {"smoke": 16, "default": 256, "paper": 1024}  # randomized episodes per cell
+import tyro
+
+from flysquirrel.errors import ConfigError, DataError
+
 WING_MODES = ("folded", "after-b", "open")
+SIM_EPISODES = {"smoke": 16, "default": 256, "paper": 1024}
 
 
 @dataclass(frozen=True)
 class ReproduceArgs:
-    """Reproduce the paper's tables and figures into a run folder."""
+    """Reproduce the paper: demos -> base -> residual and naive PPO -> evaluations -> experiments -> report."""
 
     preset: Literal["smoke", "default", "paper"] = "default"
-    """Size of the run: smoke (CI), default (this CPU), paper (full scale)."""
+    """Size of the run: smoke (CI, ~3 min), default (this 2-core CPU, <= 20 min), paper (full scale, a GPU)."""
     out: Path = Path("runs/reproduce")
     """Run folder."""
     seed: int = 0
-    """Seed of the randomized episodes."""
+    """Seed of every stage (pilots, augmentation, pretraining, PPO, randomized episodes)."""
+    device: str = "cpu"
+    """Device of the PPO training ('cuda' on a GPU machine)."""
     force: bool = False
-    """Overwrite a run folder that holds results of another run."""
+    """Reuse a run folder that holds another run (other preset or seed, or an older results schema)."""
 
 
-def run(args: ReproduceArgs) -> int:
-    import json
+@dataclass(frozen=True)
+class ReportArgs:
+    """Rebuild report.html and report.md of a run folder from its results.json alone."""
 
-    from rich.console import Console
+    run: tyro.conf.Positional[Path]
+    """The run folder (holding results.json)."""
 
-    from flysquirrel.config import FlightConfig, to_dict
-    from flysquirrel.io import refuse_existing, write_json
 
-    out = Path(args.out)
-    config = {"preset": args.preset, "seed": args.seed, "flight": to_dict(FlightConfig())}
-    cfg_path = out / "config.json"
-    if cfg_path.exists() and json.loads(cfg_path.read_text()) != config:
-        refuse_existing(out, force=args.force, what="run folder (holding another run's config)")
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(cfg_path, config)
-    console = Console()
-    results = simulator_stage(out, episodes=PRESETS[args.preset], seed=args.seed, console=console)
-    report = write_report(out)
-    print_summary(results, console)
-    console.print(f"report: {report}")
+def run_report(args: ReportArgs) -> int:
+    from flysquirrel.report import build_report
+
+    html, md = build_report(Path(args.run))
+    print(f"report: {html}\nmarkdown: {md}")
     return 0
 
 
-def simulator_stage(out: Path, *, episodes: int, seed: int, console) -> dict:
-    """Fly T in {2.0, 2.3, 2.6} s with each wing mode; nominal and randomized coefficients."""
+def check_folder(out: Path, config: dict, *, force: bool) -> None:
+    """Refuse a folder holding another run (config) or results of another schema, unless --force."""
+    import json
+
+    from flysquirrel.pipeline.results import SCHEMA
+
+    cfg_path, res_path = out / "config.json", out / "results.json"
+    if force:
+        return
+    if cfg_path.exists():
+        try:
+            saved = json.loads(cfg_path.read_text())
+        except json.JSONDecodeError:
+            raise DataError(f"{cfg_path}: not JSON; pass --force to replace the run or pick another --out") from None
+        if saved != config:
+            diff = sorted(k for k in set(saved) | set(config) if saved.get(k) != config.get(k))
+            raise ConfigError(
+                f"run folder {out} already exists with another run ({', '.join(diff)} differ); pick another "
+                "--out or pass --force to replace it"
+            )
+    if res_path.exists():
+        try:
+            schema = json.loads(res_path.read_text()).get("schema")
+        except (json.JSONDecodeError, AttributeError):
+            schema = None
+        if schema != SCHEMA:
+            raise DataError(
+                f"{res_path}: results schema {schema!r}, this version writes {SCHEMA!r}; pass --force to "
+                "rerun into this folder or pick another --out"
+            )
+
+
+def run(args: ReproduceArgs) -> int:
+    import torch
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from flysquirrel.config import FlightConfig, to_dict
+    from flysquirrel.io import write_json
+    from flysquirrel.pipeline import steps
+    from flysquirrel.pipeline.presets import DURATIONS_S, MODES, get_preset
+    from flysquirrel.pipeline.results import assemble
+    from flysquirrel.pipeline.stages import StageBook, stage_key
+    from flysquirrel.report import build_report
+
+    preset = get_preset(args.preset)
+    if args.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"--device {args.device}: CUDA is not available here; use --device cpu")
+    out = Path(args.out)
+    config = {"preset": args.preset, "seed": args.seed, "reproduce": preset.to_dict(),
+              "flight": to_dict(FlightConfig())}
+    check_folder(out, config, force=args.force)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "config.json", config)
+    torch.set_num_threads(1)  # small batches: one thread is fastest on the 2-core CPU (README, Speed)
+    book = StageBook.open(out)
+    seed = args.seed
+    base = out / "base" / "model.pt"
+    console = Console()
+
+    plan: list[tuple[str, callable, callable]] = [
+        ("demos", lambda: stage_key({"copies": preset.copies, "seed": seed}),
+         lambda: steps.demos_stage(out, preset, seed)),
+        ("pretrain", lambda: stage_key({"preset": preset.pretrain, "seed": seed}, [out / "demos" / "demos.h5"]),
+         lambda: steps.pretrain_stage(out, preset, seed)),
+    ]
+    for mode in MODES:
+        for d in DURATIONS_S:
+            cfg = steps.train_config(preset, mode, d, seed, args.device)
+            plan.append((
+                f"train-{mode}-{steps.tkey(d)}",
+                lambda cfg=cfg, mode=mode: stage_key(cfg.__dict__, [base] if mode == "residual" else []),
+                lambda mode=mode, d=d: steps.train_stage(out, preset, mode, d, seed, args.device),
+            ))
+    plan.append(("simulator", lambda: stage_key({"episodes": SIM_EPISODES[args.preset], "seed": seed}),
+                 lambda: simulator_stage(out, episodes=SIM_EPISODES[args.preset], seed=seed)))
+    policies = [steps.policy_path(out, m, d) for m in MODES for d in DURATIONS_S]
+    for d in DURATIONS_S:
+        plan.append((
+            f"evaluate-{steps.tkey(d)}",
+            lambda d=d: stage_key({"episodes": preset.episodes, "seed": seed, "d": d},
+                                  [base, *(steps.policy_path(out, m, d) for m in MODES)]),
+            lambda d=d: steps.evaluate_stage(out, preset, d, seed),
+        ))
+    plan.append(("experiments",
+                 lambda: stage_key({"episodes": preset.experiment_episodes, "seed": seed,
+                                    "unseen": preset.unseen_durations_s}, policies),
+                 lambda: steps.experiments_stage(out, preset, seed)))
+    plan.append(("figures",
+                 lambda: stage_key({"gif": preset.gif}, sorted((out / "results").glob("eval-T*.json"))),
+                 lambda: steps.figures_stage(out, preset)))
+
+    ran, skipped = [], []
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TimeElapsedColumn(), console=console, transient=False) as bar:
+        task = bar.add_task("reproduce", total=len(plan) + 1)
+        for name, key_fn, fn in plan:
+            bar.update(task, description=f"reproduce: {name}")
+            (ran if book.run(name, key_fn(), fn) else skipped).append(name)
+            bar.advance(task)
+        bar.update(task, description="reproduce: report")
+        results = assemble(out, preset=args.preset, seed=seed, config=config, stage_timings=book.wall_s())
+        write_json(out / "results.json", results)
+        html, md = build_report(out)
+        bar.advance(task)
+    if skipped:
+        console.print(f"skipped (inputs and settings unchanged): {', '.join(skipped)}")
+    print_summary(results, console)
+    console.print(f"markdown: {md}")
+    console.print(f"report: {html}")
+    return 0
+
+
+def print_summary(results: dict, console) -> None:
+    from rich.table import Table
+
+    table = Table(title="Table III: v_B - v_E \\[m/s], closed loop, randomized coefficients (mean ± std)")
+    names = ("residual", "nominal", "naive", "base", "pilot", "open")
+    for col in ("T [s]", *names, "paper residual", "paper nominal"):
+        table.add_column(col, justify="right")
+    for t, c in results["table3"].items():
+        cl = c["closed_loop"]
+        cells = [f"{cl[n]['mean']:.3f} ± {cl[n]['std']:.3f}" if n in cl else "—" for n in names]
+        table.add_row(t, *cells, f"{c['paper_residual']:.4f}", f"{c['paper_nominal']:.4f}")
+    console.print(table)
+    timings = results["stage_timings_s"]
+    console.print(f"stage wall time (this and earlier runs of the stages): {sum(timings.values()):.0f} s")
+
+
+def simulator_stage(out: Path, *, episodes: int, seed: int) -> list[Path]:
+    """Fly T in {2.0, 2.3, 2.6} s with each fixed wing mode; nominal and randomized coefficients."""
     import numpy as np
 
     from flysquirrel.calibrate import PAPER_DURATIONS_S, PAPER_NOMINAL_M_S, PAPER_RESIDUAL_M_S
@@ -66,18 +192,12 @@ def simulator_stage(out: Path, *, episodes: int, seed: int, console) -> dict:
     from flysquirrel.rollout import fixed_wings, fly_episode
 
     flight = FlightConfig()
-    results: dict = {
-        "schema": "flysquirrel.results.simulator/1",
-        "episodes": episodes,
-        "seed": seed,
-        "cells": {},
-    }
+    results: dict = {"schema": "flysquirrel.results.simulator/1", "episodes": episodes, "seed": seed, "cells": {}}
+    figures = []
     for i, duration in enumerate(PAPER_DURATIONS_S):
         cell: dict = {"paper_nominal": PAPER_NOMINAL_M_S[i], "paper_residual": PAPER_RESIDUAL_M_S[i]}
         for mode in WING_MODES:
-            env = FlySquirrelVecEnv(
-                EnvConfig(num_envs=1, durations_s=(duration,), randomize_coefs=False), flight
-            )
+            env = FlySquirrelVecEnv(EnvConfig(num_envs=1, durations_s=(duration,), randomize_coefs=False), flight)
             nominal, log = fly_episode(env, fixed_wings(mode, env), record=True)
             env_r = FlySquirrelVecEnv(
                 EnvConfig(num_envs=episodes, durations_s=(duration,), randomize_coefs=True), flight, seed=seed
@@ -85,79 +205,18 @@ def simulator_stage(out: Path, *, episodes: int, seed: int, console) -> dict:
             rand, _ = fly_episode(env_r, fixed_wings(mode, env_r), seed=seed, record=False)
             cell[mode] = {
                 "nominal_coefs": {k: float(v[0]) for k, v in nominal.items()},
-                "randomized": {
-                    k: {"mean": float(np.mean(v)), "std": float(np.std(v))} for k, v in rand.items()
-                },
+                "randomized": {k: {"mean": float(np.mean(v)), "std": float(np.std(v))} for k, v in rand.items()},
             }
             if mode in ("folded", "after-b"):
-                plot_flight(
+                figures.append(plot_flight(
                     log,
                     env.model.times[0],
                     out / "figures" / f"fig6-T{duration:.1f}-{mode}.png",
                     thrust_max_n=flight.vehicle.thrust_max_n,
                     title=f"T = {duration} s, wings {mode}: v_B - v_E = "
                     f"{nominal['decreased_velocity'][0]:.3f} m/s (paper nominal {PAPER_NOMINAL_M_S[i]})",
-                )
-            console.print(
-                f"simulator: T = {duration} s, wings {mode:7s} v_B - v_E = {nominal['decreased_velocity'][0]:.4f} m/s"
-            )
+                ) or out / "figures" / f"fig6-T{duration:.1f}-{mode}.png")
         results["cells"][f"{duration:.1f}"] = cell
-    write_json(out / "results" / "simulator.json", results)
-    return results
-
-
-def write_report(out: Path) -> Path:
-    """report.md from the results files alone (no simulation here)."""
-    import json
-
-    from flysquirrel.io import atomic_path
-
-    sim = json.loads((out / "results" / "simulator.json").read_text())
-    lines = [
-        "# flysquirrel reproduction report",
-        "",
-        "## Table III, decreased velocity v_B - v_E [m/s], simulated",
-        "",
-        "Nominal flat-plate coefficients (k_L = k_D = 1); randomized: mean ± std over "
-        f"{sim['episodes']} episodes with k ~ U(0.5, 1.5).",
-        "",
-        "| T [s] | paper nominal | sim folded | sim folded (rand.) | paper residual | sim open at B | "
-        "sim open at B (rand.) | sim always open |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for t, c in sim["cells"].items():
-        f, b, o = c["folded"], c["after-b"], c["open"]
-        fr, br = f["randomized"]["decreased_velocity"], b["randomized"]["decreased_velocity"]
-        lines.append(
-            f"| {t} | {c['paper_nominal']:.4f} | {f['nominal_coefs']['decreased_velocity']:.4f} | "
-            f"{fr['mean']:.4f} ± {fr['std']:.4f} | "
-            f"{c['paper_residual']:.4f} | {b['nominal_coefs']['decreased_velocity']:.4f} | "
-            f"{br['mean']:.4f} ± {br['std']:.4f} | "
-            f"{o['nominal_coefs']['decreased_velocity']:.4f} |"
-        )
-    lines += ["", "## Fig. 6: reference vs actual, wings folded", ""]
-    for t in sim["cells"]:
-        lines.append(f"![T = {t} s, folded](figures/fig6-T{t}-folded.png)")
-    lines.append("")
-    path = out / "report.md"
-    with atomic_path(path) as tmp:
-        tmp.write_text("\n".join(lines))
-    return path
-
-
-def print_summary(results: dict, console) -> None:
-    from rich.table import Table
-
-    table = Table(title="Table III: v_B - v_E [m/s] (nominal coefficients)")
-    for col in ("T [s]", "paper nominal", "folded", "paper residual", "open at B", "always open"):
-        table.add_column(col, justify="right")
-    for t, c in results["cells"].items():
-        table.add_row(
-            t,
-            f"{c['paper_nominal']:.4f}",
-            f"{c['folded']['nominal_coefs']['decreased_velocity']:.4f}",
-            f"{c['paper_residual']:.4f}",
-            f"{c['after-b']['nominal_coefs']['decreased_velocity']:.4f}",
-            f"{c['open']['nominal_coefs']['decreased_velocity']:.4f}",
-        )
-    console.print(table)
+    path = out / "results" / "simulator.json"
+    write_json(path, results)
+    return [path, *figures]

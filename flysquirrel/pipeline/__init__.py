@@ -1,0 +1,1 @@
+"""`flysquirrel reproduce`'s pipeline: stages that talk through files in one run folder."""
