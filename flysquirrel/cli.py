@@ -12,7 +12,20 @@ from typing import Annotated, Union
 
 import tyro
 
-from flysquirrel.commands import bench, calibrate, demos, demos_import, fly, pretrain, reproduce, train, wing
+from flysquirrel.commands import (
+    bench,
+    calibrate,
+    demos,
+    demos_import,
+    evaluate,
+    experiment,
+    export,
+    fly,
+    pretrain,
+    reproduce,
+    train,
+    wing,
+)
 from flysquirrel.errors import UserError
 
 # (command path, args dataclass, runner); a two-word path is a nested subcommand.
@@ -27,6 +40,9 @@ COMMANDS = [
     (("demos", "show"), demos.ShowArgs, demos.run_show),
     (("pretrain",), pretrain.PretrainArgs, pretrain.run),
     (("train",), train.TrainArgs, train.run),
+    (("evaluate",), evaluate.EvaluateArgs, evaluate.run),
+    (("export",), export.ExportArgs, export.run),
+    (("experiment",), experiment.ExperimentArgs, experiment.run),
     (("reproduce",), reproduce.ReproduceArgs, reproduce.run),
     (("report",), reproduce.ReportArgs, reproduce.run_report),
 ]

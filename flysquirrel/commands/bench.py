@@ -33,10 +33,13 @@ MALLOC_TUNING = {
 class BenchArgs:
     """Benchmarks. `sim`: env-steps/s of controller + mixer + motors + servos + aero + dynamics."""
 
-    target: tyro.conf.Positional[Literal["sim", "pretrain", "train"]] = "sim"
+    target: tyro.conf.Positional[Literal["sim", "pretrain", "train", "policy"]] = "sim"
     """What to measure: `sim` (the step), `pretrain` (training windows/s, `act` latency at B = 4096,
     wall time of the `default` preset to its validation target) or `train` (one PPO iteration at the
-    largest --num-envs, residual vs naive, split into env / base / rest of rollout / update)."""
+    largest --num-envs, residual vs naive, split into env / base / rest of rollout / update) or `policy`
+    (single-step latency of the deployed wing controller, torch and onnxruntime)."""
+    policy: tuple[Path, ...] = ()
+    """`policy` only: policy.pt / model.pt files (default: a random residual and a random naive policy)."""
     base: Path | None = None
     """`train` only: the base policy model.pt (default: a random one of the paper's size; same cost)."""
     iterations: int = 3
@@ -71,6 +74,10 @@ def run(args: BenchArgs) -> int:
         result = bench_pretrain(args.data, threads=args.threads)
         print(json.dumps(result, indent=2) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
         return 0
+    if args.target == "policy":
+        from flysquirrel.commands.bench_policy import BenchPolicyArgs, run_bench_policy
+
+        return run_bench_policy(BenchPolicyArgs(policy=args.policy, threads=args.threads, json=args.json))
     if args.target == "train":
         from flysquirrel.commands.train import bench_train
 

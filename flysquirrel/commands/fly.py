@@ -156,7 +156,7 @@ def print_table(result: dict) -> None:
         "opening_time_rel_b_s": "s",
     }
     for k, u in units.items():
-        table.add_row(f"{k} [{u}]" if u else k, f"{result[k]:.4f}")
+        table.add_row(f"{k} ({u})" if u else k, f"{result[k]:.4f}")
     if "figure" in result:
         table.caption = result["figure"]
     Console().print(table)

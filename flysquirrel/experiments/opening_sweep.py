@@ -50,9 +50,7 @@ def run_opening_sweep(
             }
         best = max(per, key=lambda o: per[o]["reward"])
         data[f"{d:.2f}"] = {"offsets": per, "best_offset_s": float(best)}
-        rows.append(
-            [f"{d:.2f}", *(round(per[f"{o:+.2f}"]["decreased_velocity"], 4) for o in offsets_s), best]
-        )
+        rows.append([f"{d:.2f}", *(round(per[f"{o:+.2f}"]["decreased_velocity"], 4) for o in offsets_s), best])
     return make_table(
         "When to open: step schedules opened at t_B + offset",
         "Mean v_B - v_E (m/s) over randomized episodes when the wings are commanded open (a = 1) from "

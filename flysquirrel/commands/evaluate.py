@@ -1,0 +1,152 @@
+"""`flysquirrel evaluate`: a wing controller closed loop and open loop on randomized drones, beside the
+nominal drone (wings folded) - the paper's Table III protocol (flysquirrel.evaluate)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from flysquirrel.errors import ConfigError
+
+METRIC_LABELS = {  # metric -> table row label (unit in parentheses: rich would read [..] as markup)
+    "v_B": "v_B (m/s)",
+    "v_E": "v_E (m/s)",
+    "decreased_velocity": "v_B - v_E (m/s)",
+    "mean_action_accel": "mean a, accel.",
+    "opening_time_rel_b_s": "t_open - t_B (s)",
+    "saturation_fraction": "saturated steps",
+    "pitch_rmse_deg": "pitch RMSE (deg)",
+}
+
+
+@dataclass(frozen=True)
+class EvaluateArgs:
+    """Evaluate wing controllers on randomized drones, closed loop and open loop (paper §IV, Table III)."""
+
+    policy: tuple[str, ...]
+    """Controllers: wing policies (`policy.pt` from `flysquirrel train`), base policies (`model.pt` from
+    `flysquirrel pretrain`) or the fixed modes folded | open | after-b."""
+    duration: float = 2.0
+    """Reference duration T, s (paper: 2.0, 2.3, 2.6)."""
+    episodes: int = 256
+    """Randomized drones (k_L, k_D ~ U(0.5, 1.5)); every controller sees the same draws."""
+    seed: int = 0
+    """Seed of the lift/drag randomization."""
+    open_loop: bool = True
+    """Also replay, open loop, the actions each controller commands on the nominal drone (the paper's
+    real-flight protocol)."""
+    schedule: tuple[Path, ...] = ()
+    """Extra open-loop-only schedules (CSV with an `action` column or .npy, one value per 240 Hz step),
+    e.g. the pilots' recorded actions; named after the file stem."""
+    threads: int = 1
+    """torch intra-op threads. The rollouts are bound by per-op overhead at these sizes: on the 2-core
+    CPU one thread beat two (256 drones, T = 2.3 s: 9.8 s vs 12.0 s), by far for batch-1 policies."""
+    out: Path | None = None
+    """Also write the result JSON here."""
+    json: bool = False
+    """Print the result as JSON (else a table)."""
+
+
+def run(args: EvaluateArgs) -> int:
+    from rich.console import Console
+
+    from flysquirrel.commands.fly import load_schedule
+    from flysquirrel.evaluate import FIXED_MODES, NOMINAL, check_duration, evaluate, fixed_factory, policy_factory
+    from flysquirrel.learn.wing_policy import load_any_policy
+
+    check_duration(args.duration)
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.threads < 1:
+        raise ConfigError(f"--threads must be >= 1, got {args.threads}")
+    if not args.policy:
+        raise ConfigError(f"--policy needs at least one policy.pt, model.pt or fixed mode ({', '.join(FIXED_MODES)})")
+    names = list(args.policy) + [p.stem for p in args.schedule]
+    if len(set(names)) != len(names) or NOMINAL in names:
+        raise ConfigError(f"controller names must be unique and not {NOMINAL!r}: got {names}")
+    import torch
+
+    torch.set_num_threads(args.threads)
+    console = Console(stderr=True)
+    controllers = {}
+    for spec in args.policy:
+        if spec in FIXED_MODES:
+            controllers[spec] = fixed_factory(spec)
+            continue
+        policy = load_any_policy(Path(spec))  # DataError for a missing or wrong-kind file
+        trained = getattr(policy, "duration_s", None)  # one policy per duration (paper)
+        if trained is not None and abs(float(trained) - args.duration) > 1e-9:
+            console.print(f"note: {spec} was trained for T = {trained} s, evaluated at T = {args.duration} s")
+        controllers[spec] = policy_factory(policy)
+    schedules = {}
+    if args.schedule:
+        from flysquirrel.config import FlightConfig
+        from flysquirrel.sim.flight import FlightModel
+
+        num_steps = int(FlightModel.build(FlightConfig(), (args.duration,)).num_steps[0])
+        schedules = {p.stem: load_schedule(p, num_steps) for p in args.schedule}
+    result = evaluate(
+        controllers,
+        duration_s=args.duration,
+        episodes=args.episodes,
+        seed=args.seed,
+        open_loop=args.open_loop,
+        schedules=schedules,
+        progress=None if args.json else (lambda msg: console.print(f"[dim]{msg}")),
+    )
+    if args.out is not None:
+        from flysquirrel.io import write_json
+
+        write_json(args.out, result)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print_table(result)
+    return 0
+
+
+def _cell(stats: dict, episodes: int) -> str:
+    if stats["mean"] is None:
+        return "-"
+    text = f"{stats['mean']:.4f}±{stats['std']:.4f}"
+    return text if stats["n"] == episodes else f"{text} n={stats['n']}"
+
+
+def _label(name: str) -> str:
+    """A column label: a fixed mode as is, a policy file as its last two path parts."""
+    parts = Path(name).parts
+    return name if len(parts) <= 2 else str(Path(*parts[-2:]))
+
+
+def print_table(result: dict) -> None:
+    """Rows: metrics; columns: the nominal drone, then each controller closed loop and open loop."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from flysquirrel.evaluate import NOMINAL
+
+    episodes = result["episodes"]
+    columns = [("closed_loop", NOMINAL, NOMINAL)]
+    names = [n for n in result["closed_loop"] if n != NOMINAL]
+    names += [n for n in result["open_loop"] if n != NOMINAL and n not in names]  # schedules
+    for name in names:
+        for protocol, label in (("closed_loop", "closed"), ("open_loop", "open")):
+            if name in result[protocol]:
+                columns.append((protocol, name, f"{_label(name)}\n{label} loop"))
+    table = Table(
+        title=f"T = {result['duration_s']} s, {episodes} randomized drones (seed {result['seed']}), mean ± std"
+    )
+    table.add_column("metric", no_wrap=True)
+    for _, _, label in columns:
+        table.add_column(label, justify="right")
+    for metric, label in METRIC_LABELS.items():
+        table.add_row(label, *(_cell(result[p][n][metric], episodes) for p, n, _ in columns))
+    nominal = result.get("nominal_drone", {})
+    if nominal:
+        dv = ", ".join(
+            f"{n} {m['decreased_velocity']:.4f}" for n, m in nominal.items() if m["decreased_velocity"] is not None
+        )
+        table.caption = f"nominal drone (k_L = k_D = 1), v_B - v_E (m/s): {dv}; wall {result['wall_s']:.1f} s"
+    Console(file=sys.stdout).print(table)

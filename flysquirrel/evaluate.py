@@ -1,0 +1,194 @@
+"""Evaluate wing controllers the two ways the paper does (§IV), on the same randomized drones.
+
+closed loop  each controller flies `episodes` randomized drones (k_L, k_D ~ U(0.5, 1.5) per drone;
+             the same seed, hence the same draws, for every controller) and reacts to what it sees.
+open loop    the paper's real-flight protocol (Table III): the action sequence the controller
+             commands on the nominal drone (k_L = k_D = 1) in simulation is replayed step by step,
+             blind, on the same randomized drones.
+'nominal'    the drone with its wings always folded, in both tables (the paper's baseline column).
+
+Metrics per entry: mean, std (population, NaN-aware) and n (the finite count: the opening time is
+NaN when the wings never open) over the episodes. Everything returned is plain JSON.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from flysquirrel.config import FlightConfig
+from flysquirrel.env import EnvConfig, FlySquirrelVecEnv
+from flysquirrel.errors import ConfigError, DataError
+from flysquirrel.rollout import FlightLog, WingController, fixed_wings, fly_episode, policy_wings, schedule_wings
+
+Factory = Callable[[FlySquirrelVecEnv], WingController]
+"""Builds a wing controller for a given env (the env fixes N, the device and the reference)."""
+
+NOMINAL = "nominal"
+FIXED_MODES = ("folded", "open", "after-b")
+METRICS = (
+    "v_B",
+    "v_E",
+    "decreased_velocity",
+    "mean_action_accel",
+    "opening_time_rel_b_s",
+    "saturation_fraction",
+    "pitch_rmse_deg",
+)
+
+
+def fixed_factory(mode: str) -> Factory:
+    """'folded', 'open' or 'after-b' (rollout.fixed_wings)."""
+    if mode not in FIXED_MODES:
+        raise ConfigError(f"unknown fixed wing mode {mode!r}; use one of {', '.join(FIXED_MODES)}")
+    return lambda env: fixed_wings(mode, env)
+
+
+def policy_factory(policy) -> Factory:
+    """Closed loop through `policy.act((N, 3, 12)) -> (N,)` (a WingPolicy or a base TransformerVae)."""
+    return lambda env: policy_wings(policy, env)
+
+
+def schedule_factory(schedule: np.ndarray) -> Factory:
+    """Open-loop replay of one action per control step, (K,)."""
+    return lambda env: schedule_wings(schedule, env)
+
+
+def factory_from_spec(spec: str) -> Factory:
+    """A fixed mode (folded | open | after-b) or a policy file (policy.pt or model.pt, by its kind)."""
+    if spec in FIXED_MODES:
+        return fixed_factory(spec)
+    from flysquirrel.learn.wing_policy import load_any_policy
+
+    return policy_factory(load_any_policy(Path(spec)))
+
+
+def nominal_flight(
+    factory: Factory, *, duration_s: float, flight: FlightConfig = FlightConfig()
+) -> tuple[dict[str, float], FlightLog, np.ndarray]:
+    """One drone, nominal coefficients, closed loop: (metrics, log, the commanded schedule (K,)).
+
+    The schedule is log.wing_cmd[0], the clipped a_t of every control step: replayed with
+    `schedule_wings` on the same nominal drone it flies the same flight, bit for bit.
+    """
+    check_duration(duration_s)
+    env = FlySquirrelVecEnv(EnvConfig(num_envs=1, durations_s=(duration_s,), randomize_coefs=False), flight)
+    metrics, log = fly_episode(env, factory(env), record=True)
+    assert log is not None
+    return {k: float(v[0]) for k, v in metrics.items()}, log, log.wing_cmd[0].copy()
+
+
+def summarize(metrics: dict[str, np.ndarray]) -> dict[str, dict]:
+    """{metric: {"mean", "std", "n"}} over the episodes, NaN-aware; mean/std None when n = 0."""
+    out = {}
+    for key in METRICS:
+        values = np.asarray(metrics[key], dtype=np.float64)
+        finite = values[np.isfinite(values)]
+        n = int(finite.size)
+        out[key] = {
+            "mean": float(np.mean(finite)) if n else None,
+            "std": float(np.std(finite)) if n else None,
+            "n": n,
+        }
+    return out
+
+
+def evaluate(
+    controllers: dict[str, Factory],
+    *,
+    duration_s: float,
+    episodes: int = 256,
+    seed: int = 0,
+    flight: FlightConfig = FlightConfig(),
+    open_loop: bool = True,
+    schedules: dict[str, np.ndarray] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """Closed loop (and open loop) metrics of each controller and of the nominal drone (wings folded).
+
+    controllers: name -> factory, flown closed loop and, with open_loop, replayed open loop from their
+    nominal-drone flight. schedules: name -> actions (K,), one per 240 Hz control step, replayed open
+    loop only (e.g. the pilots' recorded actions). Returns
+    {"duration_s", "episodes", "seed", "num_steps", "closed_loop": {name: {metric: {mean, std, n}}},
+     "open_loop": {...}, "nominal_drone": {name: {metric: value}}, "wall_s"}
+    where nominal_drone holds the single nominal-coefficient flight each open-loop schedule came from.
+    """
+    check_duration(duration_s)
+    if int(episodes) != episodes or episodes < 1:
+        raise ConfigError(f"episodes must be an integer >= 1, got {episodes!r}")
+    episodes = int(episodes)
+    schedules = dict(schedules or {})
+    if NOMINAL in controllers or NOMINAL in schedules:
+        raise ConfigError(f"{NOMINAL!r} is reserved for the folded-wing baseline; rename that controller")
+    clash = set(controllers) & set(schedules)
+    if clash:
+        raise ConfigError(f"names used both as controller and schedule: {sorted(clash)}; rename one")
+    say = progress or (lambda msg: None)
+    start = time.perf_counter()
+    env = FlySquirrelVecEnv(
+        EnvConfig(num_envs=episodes, durations_s=(duration_s,), randomize_coefs=True), flight, seed=seed
+    )
+    num_steps = int(env.model.num_steps[0])
+    for name, sched in schedules.items():
+        schedules[name] = _check_schedule(name, sched, num_steps)
+
+    def randomized(factory: Factory) -> dict[str, dict]:
+        # fly_episode reseeds the env's generator at reset: every call draws the same k_L, k_D
+        metrics, _ = fly_episode(env, factory(env), seed=seed, record=False)
+        return summarize(metrics)
+
+    entries = {NOMINAL: fixed_factory("folded"), **controllers}
+    result: dict = {
+        "duration_s": float(duration_s),
+        "episodes": episodes,
+        "seed": seed,
+        "num_steps": num_steps,
+        "closed_loop": {},
+        "open_loop": {},
+        "nominal_drone": {},
+    }
+    for name, factory in entries.items():
+        say(f"closed loop: {name}")
+        result["closed_loop"][name] = randomized(factory)
+    if open_loop:
+        for name, factory in entries.items():
+            say(f"open loop: {name} (nominal-drone flight, then replay)")
+            nominal, _, sched = nominal_flight(factory, duration_s=duration_s, flight=flight)
+            result["nominal_drone"][name] = {k: _json_float(v) for k, v in nominal.items()}
+            result["open_loop"][name] = randomized(schedule_factory(sched))
+    for name, sched in schedules.items():
+        say(f"open loop: schedule {name}")
+        result["open_loop"][name] = randomized(schedule_factory(sched))
+    result["wall_s"] = time.perf_counter() - start
+    return result
+
+
+def check_duration(duration_s: float) -> None:
+    """ConfigError unless T is a finite number > 0 s."""
+    try:
+        ok = math.isfinite(float(duration_s)) and float(duration_s) > 0
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ConfigError(f"duration must be > 0 s, got {duration_s!r}; use e.g. 2.0, 2.3 or 2.6")
+
+
+def _check_schedule(name: str, schedule: np.ndarray, num_steps: int) -> np.ndarray:
+    values = np.asarray(schedule, dtype=np.float64)
+    if values.shape != (num_steps,):
+        raise DataError(
+            f"schedule {name!r} has shape {values.shape}, this reference has {num_steps} control steps "
+            "(240 Hz); give one action per step"
+        )
+    if not np.all(np.isfinite(values)) or values.min() < 0 or values.max() > 1:
+        raise DataError(f"schedule {name!r} has values outside [0, 1] (0 = folded, 1 = open) or non-finite ones")
+    return values
+
+
+def _json_float(x: float) -> float | None:
+    """NaN (e.g. the opening time of wings that never open) -> None, so the JSON stays strict."""
+    return float(x) if math.isfinite(x) else None
