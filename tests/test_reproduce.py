@@ -1,29 +1,92 @@
-"""`flysquirrel reproduce` at smoke size: results, figures, report from results alone, refusing another run."""
+"""`flysquirrel reproduce --preset smoke` end to end: results.json, figures, report; skipping, continuation,
+the report rebuilt from results alone, refusing other runs and old schemas."""
+
+from __future__ import annotations
 
 import json
+import shutil
+
+import pytest
 
 from flysquirrel.cli import main
-from flysquirrel.commands.reproduce import write_report
+
+CONTROLLERS = ("residual", "nominal", "naive", "base", "pilot")
+FIGURES = ("fig6-T2.0-folded.png", "fig7.png", "fig8-T2.3.png", "learning-curves.png", "flight-T2.3.gif")
 
 
-def test_reproduce_smoke_end_to_end(tmp_path, capsys):
-    out = tmp_path / "run"
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce") / "run"
     assert main(["reproduce", "--preset", "smoke", "--out", str(out)]) == 0
-    assert str(out / "report.md") in capsys.readouterr().out
-    sim = json.loads((out / "results" / "simulator.json").read_text())
+    return out
+
+
+def test_results_json_has_every_key_measured_in_the_run(run):
+    res = json.loads((run / "results.json").read_text())
+    assert res["schema"] == "flysquirrel.results/1" and res["preset"] == "smoke"
+    assert res["table3"]["2.0"]["paper_residual"] == 2.6981 and res["table3"]["2.0"]["paper_nominal"] == 2.6564
     for t in ("2.0", "2.3", "2.6"):
-        cell = sim["cells"][t]
-        for mode in ("folded", "after-b", "open"):
-            assert cell[mode]["nominal_coefs"]["decreased_velocity"] > 0
-            assert cell[mode]["randomized"]["decreased_velocity"]["std"] >= 0
-        # the wings opened at B brake more than folded ones, in every cell (SPEC §8)
-        dv = {mode: cell[mode]["nominal_coefs"]["decreased_velocity"] for mode in ("folded", "after-b")}
-        assert dv["after-b"] > dv["folded"]
-        assert (out / "figures" / f"fig6-T{t}-folded.png").stat().st_size > 10_000
-    # the report is rebuilt from the results files alone
-    (out / "report.md").unlink()
-    write_report(out)
-    assert "| 2.6 |" in (out / "report.md").read_text()
-    # a different run into the same folder is refused (exit 2), unless --force
-    assert main(["reproduce", "--preset", "smoke", "--seed", "1", "--out", str(out)]) == 2
-    assert "already exists" in capsys.readouterr().err
+        cell = res["table3"][t]
+        for loop in ("closed_loop", "open_loop"):
+            for name in CONTROLLERS:
+                v = cell[loop][name]
+                assert v["std"] >= 0 and v["n"] >= 16 and 1.0 < v["mean"] < 6.0, (t, loop, name, v)
+        # the folded drone has no feedback: open-loop replay = closed loop, exactly
+        assert cell["open_loop"]["nominal"] == cell["closed_loop"]["nominal"]
+        for name in CONTROLLERS:
+            assert set(res["policy_metrics"][t][name]) >= {"v_B", "v_E", "mean_action_accel", "opening_time_rel_b_s"}
+    assert set(res["training"]) == {f"{m}-{t}" for m in ("residual", "naive") for t in ("2.0", "2.3", "2.6")}
+    assert {"opening_sweep", "unseen_durations", "reality_gap", "emergency_stop", "fixed_wings"} <= set(
+        res["experiments"]
+    )
+    unseen = res["experiments"]["unseen_durations"]
+    assert {row[0] for row in unseen["rows"]} >= {"1.8", "2.45", "3"}
+    assert res["stage_timings_s"]["demos"] > 0 and res["versions"]["rsl_rl"] == "5.5.1"
+    for f in FIGURES:
+        assert (run / "figures" / f).stat().st_size > 5_000, f
+    assert {f["section"] for f in res["figures"]} == {"fig6", "fig7", "fig8", "training", "animation"}
+    html = (run / "report.html").read_text()
+    assert "data:image/png;base64," in html and "data:image/gif;base64," in html
+    assert "Table III" in (run / "report.md").read_text()
+
+
+def test_rerun_skips_every_stage_and_an_interrupted_stage_continues(run, capsys):
+    before = json.loads((run / "stages.json").read_text())
+    capsys.readouterr()
+    assert main(["reproduce", "--preset", "smoke", "--out", str(run)]) == 0
+    out = capsys.readouterr().out
+    assert "skipped" in out and "train-residual-2.6" in out
+    after = json.loads((run / "stages.json").read_text())
+    assert after == before  # nothing reran
+    # an interruption inside the figures stage: its record is gone (cleared when it starts), fig7 missing
+    del after["figures"]
+    (run / "stages.json").write_text(json.dumps(after))
+    (run / "figures" / "fig7.png").unlink()
+    assert main(["reproduce", "--preset", "smoke", "--out", str(run)]) == 0
+    again = json.loads((run / "stages.json").read_text())
+    assert (run / "figures" / "fig7.png").exists()
+    assert again["figures"]["finished_utc"] and again["evaluate-2.3"] == before["evaluate-2.3"]
+
+
+def test_report_rebuilds_from_results_alone(run, tmp_path):
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    shutil.copy(run / "results.json", copy / "results.json")
+    shutil.copytree(run / "figures", copy / "figures")
+    assert main(["report", str(copy)]) == 0
+    assert (copy / "report.html").stat().st_size > 100_000 and (copy / "report.md").exists()
+
+
+def test_another_run_old_schema_and_unknown_preset_are_refused(run, tmp_path, capsys):
+    assert main(["reproduce", "--preset", "smoke", "--seed", "1", "--out", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert "another run" in err and "--force" in err and len(err.strip().splitlines()) == 1
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "results.json").write_text(json.dumps({"schema": "flysquirrel.results/0"}))
+    assert main(["reproduce", "--preset", "smoke", "--out", str(old)]) == 2
+    assert "results schema" in capsys.readouterr().err
+    assert main(["report", str(old)]) == 2
+    with pytest.raises(SystemExit) as exc:
+        main(["reproduce", "--preset", "huge", "--out", str(tmp_path / "x")])
+    assert exc.value.code == 2

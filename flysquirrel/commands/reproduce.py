@@ -100,8 +100,11 @@ def run(args: ReproduceArgs) -> int:
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError(f"--device {args.device}: CUDA is not available here; use --device cpu")
     out = Path(args.out)
+    import json
+
     config = {"preset": args.preset, "seed": args.seed, "reproduce": preset.to_dict(),
               "flight": to_dict(FlightConfig())}
+    config = json.loads(json.dumps(config))  # as it reads back from config.json (tuples -> lists)
     check_folder(out, config, force=args.force)
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "config.json", config)
