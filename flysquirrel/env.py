@@ -132,6 +132,9 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
         self.last_thrust_cmd = torch.zeros(n, 4, device=self.device, dtype=self.dtype)
         self.last_saturated = torch.zeros(n, dtype=torch.bool, device=self.device)
         self._all = torch.ones(n, dtype=torch.bool, device=self.device)
+        self.coef_repeat = 1
+        """Blocks of envs that draw the same coefficients: env i gets draw i % (N / coef_repeat), so C
+        controllers flown side by side in one batch (evaluate.fly_blocks) meet the same drones."""
 
     # ------------------------------------------------------------------ gymnasium API
 
@@ -229,7 +232,9 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
         self.fs = _where_state(mask, fresh, self.fs)
         lo, hi = self.flight.aero.coef_scale_range
         if self.cfg.randomize_coefs:
-            u = torch.rand(self.num_envs, 2, generator=self._gen, device=self.device, dtype=self.dtype)
+            rows = self.num_envs // self.coef_repeat
+            u = torch.rand(rows, 2, generator=self._gen, device=self.device, dtype=self.dtype)
+            u = u.repeat(self.coef_repeat, 1)
             scale = lo + (hi - lo) * u
         else:
             scale = torch.ones_like(self.coef_scale)

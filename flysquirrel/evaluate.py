@@ -13,12 +13,15 @@ NaN when the wings never open) over the episodes. Everything returned is plain J
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
+import torch
 
 from flysquirrel.config import FlightConfig
 from flysquirrel.env import EnvConfig, FlySquirrelVecEnv
@@ -82,6 +85,67 @@ def nominal_flight(
     return {k: float(v[0]) for k, v in metrics.items()}, log, log.wing_cmd[0].copy()
 
 
+class BlockEnv:
+    """What a Factory reads from an env, for the rows lo:hi of a batched env (one controller's block)."""
+
+    def __init__(self, env: FlySquirrelVecEnv, lo: int, hi: int) -> None:
+        self.num_envs, self.device, self.dtype = hi - lo, env.device, env.dtype
+        self.model, self.cfg, self.flight = env.model, env.cfg, env.flight
+        self._env, self._rows = env, slice(lo, hi)
+
+    @property
+    def fs(self):
+        fs = self._env.fs
+        return SimpleNamespace(dur_idx=fs.dur_idx[self._rows], step=fs.step[self._rows])
+
+
+def fly_blocks(
+    factories: dict[str, Factory],
+    *,
+    duration_s: float,
+    episodes: int,
+    seed: int = 0,
+    flight: FlightConfig = FlightConfig(),
+    randomize: bool = True,
+    record: bool = False,
+) -> dict[str, tuple[dict[str, np.ndarray], FlightLog | None]]:
+    """Fly every controller on `episodes` drones in ONE batch of C x episodes envs (block c = controller
+    c; each block meets the same k_L, k_D draws, env.coef_repeat): one rollout instead of C, which is
+    what costs at small batches (the step is overhead-bound). Returns name -> (per-env metrics, log)."""
+    names = list(factories)
+    c, e = len(names), episodes
+    env = FlySquirrelVecEnv(
+        EnvConfig(num_envs=c * e, durations_s=(duration_s,), randomize_coefs=randomize), flight, seed=seed
+    )
+    env.coef_repeat = c
+    ctrls = [factories[name](BlockEnv(env, i * e, (i + 1) * e)) for i, name in enumerate(names)]
+
+    def wings(obs, step):
+        return torch.cat([ctrl(obs[i * e : (i + 1) * e], step[i * e : (i + 1) * e]).reshape(e)
+                          for i, ctrl in enumerate(ctrls)])
+
+    metrics, log = fly_episode(env, wings, seed=seed, record=record)
+    out = {}
+    for i, name in enumerate(names):
+        rows = slice(i * e, (i + 1) * e)
+        block_log = None
+        if log is not None:
+            block_log = FlightLog(**{k: (v if k == "time_s" else v[rows]) for k, v in dataclasses.asdict(log).items()})
+        out[name] = ({k: v[rows] for k, v in metrics.items()}, block_log)
+    return out
+
+
+def nominal_flights(
+    factories: dict[str, Factory], *, duration_s: float, flight: FlightConfig = FlightConfig()
+) -> dict[str, tuple[dict[str, float], FlightLog, np.ndarray]]:
+    """`nominal_flight` for several controllers in one batch: name -> (metrics, log, schedule (K,))."""
+    flown = fly_blocks(factories, duration_s=duration_s, episodes=1, flight=flight, randomize=False, record=True)
+    return {
+        name: ({k: float(v[0]) for k, v in m.items()}, log, log.wing_cmd[0].copy())
+        for name, (m, log) in flown.items()
+    }
+
+
 def summarize(metrics: dict[str, np.ndarray]) -> dict[str, dict]:
     """{metric: {"mean", "std", "n"}} over the episodes, NaN-aware; mean/std None when n = 0."""
     out = {}
@@ -107,6 +171,7 @@ def evaluate(
     open_loop: bool = True,
     schedules: dict[str, np.ndarray] | None = None,
     progress: Callable[[str], None] | None = None,
+    logs: dict | None = None,
 ) -> dict:
     """Closed loop (and open loop) metrics of each controller and of the nominal drone (wings folded).
 
@@ -115,7 +180,9 @@ def evaluate(
     loop only (e.g. the pilots' recorded actions). Returns
     {"duration_s", "episodes", "seed", "num_steps", "closed_loop": {name: {metric: {mean, std, n}}},
      "open_loop": {...}, "nominal_drone": {name: {metric: value}}, "wall_s"}
-    where nominal_drone holds the single nominal-coefficient flight each open-loop schedule came from.
+    where nominal_drone holds the single nominal-coefficient flight each open-loop schedule came from
+    (with `logs`, a dict, their FlightLogs are put there by name). All controllers fly side by side in
+    one batch (fly_blocks), each on the same coefficient draws.
     """
     check_duration(duration_s)
     if int(episodes) != episodes or episodes < 1:
@@ -129,18 +196,10 @@ def evaluate(
         raise ConfigError(f"names used both as controller and schedule: {sorted(clash)}; rename one")
     say = progress or (lambda msg: None)
     start = time.perf_counter()
-    env = FlySquirrelVecEnv(
-        EnvConfig(num_envs=episodes, durations_s=(duration_s,), randomize_coefs=True), flight, seed=seed
-    )
-    num_steps = int(env.model.num_steps[0])
+    probe = FlySquirrelVecEnv(EnvConfig(num_envs=1, durations_s=(duration_s,), randomize_coefs=False), flight)
+    num_steps = int(probe.model.num_steps[0])
     for name, sched in schedules.items():
         schedules[name] = _check_schedule(name, sched, num_steps)
-
-    def randomized(factory: Factory) -> dict[str, dict]:
-        # fly_episode reseeds the env's generator at reset: every call draws the same k_L, k_D
-        metrics, _ = fly_episode(env, factory(env), seed=seed, record=False)
-        return summarize(metrics)
-
     entries = {NOMINAL: fixed_factory("folded"), **controllers}
     result: dict = {
         "duration_s": float(duration_s),
@@ -151,18 +210,23 @@ def evaluate(
         "open_loop": {},
         "nominal_drone": {},
     }
-    for name, factory in entries.items():
-        say(f"closed loop: {name}")
-        result["closed_loop"][name] = randomized(factory)
+    say(f"closed loop: {', '.join(entries)}")
+    flown = fly_blocks(entries, duration_s=duration_s, episodes=episodes, seed=seed, flight=flight)
+    result["closed_loop"] = {name: summarize(m) for name, (m, _) in flown.items()}
+    replays: dict[str, Factory] = {}
     if open_loop:
-        for name, factory in entries.items():
-            say(f"open loop: {name} (nominal-drone flight, then replay)")
-            nominal, _, sched = nominal_flight(factory, duration_s=duration_s, flight=flight)
-            result["nominal_drone"][name] = {k: _json_float(v) for k, v in nominal.items()}
-            result["open_loop"][name] = randomized(schedule_factory(sched))
-    for name, sched in schedules.items():
-        say(f"open loop: schedule {name}")
-        result["open_loop"][name] = randomized(schedule_factory(sched))
+        say("open loop: nominal-drone flights")
+        nominal = nominal_flights(entries, duration_s=duration_s, flight=flight)
+        for name, (metrics, log, sched) in nominal.items():
+            result["nominal_drone"][name] = {k: _json_float(v) for k, v in metrics.items()}
+            replays[name] = schedule_factory(sched)
+            if logs is not None:
+                logs[name] = log
+    replays.update({name: schedule_factory(sched) for name, sched in schedules.items()})
+    if replays:
+        say(f"open loop: replaying {', '.join(replays)}")
+        flown = fly_blocks(replays, duration_s=duration_s, episodes=episodes, seed=seed, flight=flight)
+        result["open_loop"] = {name: summarize(m) for name, (m, _) in flown.items()}
     result["wall_s"] = time.perf_counter() - start
     return result
 

@@ -145,7 +145,7 @@ def pooled(summaries: list[dict]) -> dict:
 
 
 def evaluate_stage(run: Path, preset: ReproducePreset, duration_s: float, seed: int) -> list[Path]:
-    from flysquirrel.evaluate import evaluate, fixed_factory, nominal_flight, policy_factory
+    from flysquirrel.evaluate import evaluate, fixed_factory, policy_factory
     from flysquirrel.learn.vae import load_base_policy
     from flysquirrel.learn.wing_policy import load_wing_policy
 
@@ -160,17 +160,15 @@ def evaluate_stage(run: Path, preset: ReproducePreset, duration_s: float, seed: 
     }
     recorded = pilot_schedules(duration_s, seed)
     schedules = {f"pilot recording {i + 1}": s for i, s in enumerate(recorded)}
+    logs: dict = {}
     with logged(run, f"evaluate-{tkey(duration_s)}"):
         result = evaluate(controllers, duration_s=duration_s, episodes=preset.episodes, seed=seed,
-                          schedules=schedules)
+                          schedules=schedules, logs=logs)
     # Table III's "pilot" open loop: the three recordings replayed, pooled
     result["open_loop"]["pilot"] = pooled([result["open_loop"].pop(name) for name in schedules])
     flights = run / "results" / "flights"
-    written = []
-    for name, factory in {"nominal": fixed_factory("folded"), **{k: controllers[k] for k in
-                                                               ("residual", "naive", "base")}}.items():
-        _, log, _ = nominal_flight(factory, duration_s=duration_s)
-        written.append(save_log(flights / f"T{tkey(duration_s)}-{name}.npz", log))
+    written = [save_log(flights / f"T{tkey(duration_s)}-{name}.npz", logs[name])
+               for name in ("nominal", "residual", "naive", "base")]
     pilots = np.stack(recorded)
     written.append(save_array(flights / f"T{tkey(duration_s)}-pilot-actions.npy", pilots))
     path = run / "results" / f"eval-T{tkey(duration_s)}.json"
