@@ -170,13 +170,13 @@ def run(args: ReproduceArgs) -> int:
 def print_summary(results: dict, console) -> None:
     from rich.table import Table
 
-    table = Table(title="Table III: v_B - v_E \\[m/s], closed loop, randomized coefficients (mean ± std)")
     names = ("residual", "nominal", "naive", "base", "pilot", "open")
-    for col in ("T [s]", *names, "paper residual", "paper nominal"):
+    table = Table(title="Table III: v_B - v_E \\[m/s], closed loop, randomized (means; ± std in the report)")
+    for col in ("T", *names, "paper res.", "paper nom."):
         table.add_column(col, justify="right")
     for t, c in results["table3"].items():
         cl = c["closed_loop"]
-        cells = [f"{cl[n]['mean']:.3f} ± {cl[n]['std']:.3f}" if n in cl else "—" for n in names]
+        cells = [f"{cl[n]['mean']:.3f}" if n in cl else "—" for n in names]
         table.add_row(t, *cells, f"{c['paper_residual']:.4f}", f"{c['paper_nominal']:.4f}")
     console.print(table)
     timings = results["stage_timings_s"]

@@ -218,11 +218,10 @@ def train(
     flight=None,
 ) -> TrainResult:
     """Train one wing policy into `out`; see the module docstring for the folder's contents."""
-    from rsl_rl.algorithms import PPO  # noqa: F401  (imported for resolve_callable's registry)
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
-    from flysquirrel.config import FlightConfig, SimConfig
+    from flysquirrel.config import FlightConfig
     from flysquirrel.env import EnvConfig, FlySquirrelVecEnv
     from flysquirrel.learn.ppo import WingPPO
     from flysquirrel.learn.rl_env import WingTaskEnv
@@ -242,7 +241,6 @@ def train(
     torch.manual_seed(cfg.seed + rank)
     flight = flight or FlightConfig()
     flight = dataclasses.replace(flight, sim=dataclasses.replace(flight.sim, device=device))
-    assert isinstance(flight.sim, SimConfig)
     env_cfg = EnvConfig(
         num_envs=cfg.num_envs, durations_s=(cfg.duration_s,), randomize_coefs=cfg.randomize_coefs
     )
