@@ -113,9 +113,33 @@ def discussion(table: dict, metrics: dict) -> list[str]:
     return paras
 
 
+def timing_discussion(table: dict, sweep: dict) -> list[str]:
+    """Where the simulation disagrees with the paper's premise, from the opening-time sweep."""
+    best = {t: v["best_offset_s"] for t, v in sweep.get("data", {}).items()}
+    if not best:
+        return []
+    cmp, diffs = [], []
+    for t, c in table.items():
+        cl = c["closed_loop"]
+        if "residual" in cl and "base" in cl:
+            diffs.append(cl["base"]["mean"] - cl["residual"]["mean"])
+            cmp.append(f"{t} s: {diffs[-1]:+.3f} m/s")
+    verdict = ("brakes more than" if diffs and min(diffs) > 0 else
+               "brakes less than" if diffs and max(diffs) < 0 else "compares with")
+    text = (
+        "The paper's premise is that opening the wings before B costs speed. In this simulator the step schedule "
+        "that maximizes the paper's reward opens at t_B " + ", ".join(f"{o:+.2f} s (T = {t})" for t, o in best.items())
+        + ": near B the drone is level, so the flat plate is edge-on and early opening costs almost no v_B, "
+        "while the servo needs ~0.19 s to unfold. The base policy, which opens before B, " + verdict
+        + " the residual policy here (base minus residual v_B - v_E, " + "; ".join(cmp) + ")."
+    )
+    return [text]
+
+
 def assemble(run: Path, *, preset: str, seed: int, config: dict, stage_timings: dict, extra_discussion=()) -> dict:
     table, metrics = table3(run)
     exps = read_json(run / "results" / "experiments.json")
+    extra_discussion = [*timing_discussion(table, exps.get("opening_sweep", {})), *extra_discussion]
     experiments = {"fixed_wings": fixed_wings_table(run)}
     for name, tab in exps.items():
         experiments[name] = {k: tab[k] for k in ("title", "description", "columns", "rows")}
