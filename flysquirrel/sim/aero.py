@@ -19,7 +19,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from flysquirrel.sim.rotation import norm_last
+from flysquirrel.sim.rotation import as_column, norm_last
 
 _SPEED_EPS_M_S = 1e-6
 
@@ -53,7 +53,7 @@ def flat_plate_force(
     normal_b[:, 2] = -1.0
     lift_b = (rho_a * s).unsqueeze(-1) * (speed.unsqueeze(-1) * normal_b + s.unsqueeze(-1) * v_hat)
     drag_b = -(rho_a * s * s).unsqueeze(-1) * v_hat
-    return lift_b * _col(lift_scale), drag_b * _col(drag_scale)
+    return lift_b * as_column(lift_scale), drag_b * as_column(drag_scale)
 
 
 def body_drag_force(vel_air_b: Tensor, *, cda_m2: float | Tensor, air_density_kg_m3: float) -> Tensor:
@@ -63,7 +63,3 @@ def body_drag_force(vel_air_b: Tensor, *, cda_m2: float | Tensor, air_density_kg
     """
     speed = norm_last(vel_air_b).unsqueeze(-1)
     return (-0.5 * air_density_kg_m3 * cda_m2) * speed * vel_air_b
-
-
-def _col(x: Tensor | float) -> Tensor | float:
-    return x.unsqueeze(-1) if isinstance(x, Tensor) else x

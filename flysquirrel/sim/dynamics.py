@@ -28,6 +28,7 @@ from flysquirrel.config import FlightConfig
 from flysquirrel.errors import ConfigError
 from flysquirrel.sim.aero import body_drag_force, flat_plate_force
 from flysquirrel.sim.rotation import (
+    as_column,
     component_major,
     cross,
     norm_last,
@@ -70,7 +71,7 @@ class VehicleState:
             vel_w=zeros(3),
             quat_wb=quat,
             ang_vel_b=zeros(3),
-            thrust_n=component_major(_col(hover_n).expand(num_envs, 4)),
+            thrust_n=component_major(as_column(hover_n).expand(num_envs, 4)),
             wing_opening=torch.zeros(num_envs, device=device, dtype=dtype),
             wing_cmd_queue=zeros(params.servo_delay_steps),
         )
@@ -163,7 +164,7 @@ class DynamicsParams:
 def motor_step(thrust_n: Tensor, thrust_cmd_n: Tensor, *, tau_s: float | Tensor, dt_s: float) -> Tensor:
     """First-order lag, exact for a command held over dt: f + (f_cmd - f)(1 - e^{-dt/tau})."""
     if isinstance(tau_s, Tensor):
-        gain = _col(-torch.expm1(-dt_s / tau_s))
+        gain = as_column(-torch.expm1(-dt_s / tau_s))
     else:
         gain = -math.expm1(-dt_s / tau_s)
     return thrust_n + (thrust_cmd_n - thrust_n) * gain
@@ -220,7 +221,7 @@ def _lerp(table: Tensor, i0: Tensor, frac: Tensor) -> Tensor:
 
 def rotor_momentum_sum(thrust_n: Tensor, *, params: DynamicsParams) -> Tensor:
     """Omega_r = sum_i s_i Omega_i, rad/s, (N, 4) -> (N,)."""
-    omega = params.rotor_speed_max_rad_s * torch.sqrt(thrust_n.clamp_min(0.0) / _col(params.thrust_max_n))
+    omega = params.rotor_speed_max_rad_s * torch.sqrt(thrust_n.clamp_min(0.0) / as_column(params.thrust_max_n))
     return omega @ params.rotor_spin
 
 
@@ -257,7 +258,7 @@ def body_wrench(
 
     vel_air_b = quat_rotate_inverse(quat_wb, vel_w - wind_w)  # at the CoG
     force_b = force_b + body_drag_force(
-        vel_air_b, cda_m2=_col(params.body_drag_cda_m2), air_density_kg_m3=params.air_density_kg_m3
+        vel_air_b, cda_m2=as_column(params.body_drag_cda_m2), air_density_kg_m3=params.air_density_kg_m3
     )
     # wing: flat plate at the membrane centroid r_c (relative to the current CoG)
     # (both tables are sampled on one opening grid: the grid cell is found once)
@@ -283,7 +284,7 @@ def rigid_body_accel(
     quat_wb: Tensor, ang_vel_b: Tensor, force_b: Tensor, torque_b: Tensor, *, params: DynamicsParams
 ) -> tuple[Tensor, Tensor]:
     """Newton-Euler: (acc_w (N,3) m/s^2, ang_acc_b (N,3) rad/s^2)."""
-    acc_w = quat_rotate(quat_wb, force_b) / _col(params.mass_kg)
+    acc_w = quat_rotate(quat_wb, force_b) / as_column(params.mass_kg)
     acc_w[:, 2] += params.gravity_m_s2  # + g e_z (NED)
     inertia = params.inertia_kg_m2
     gyro = cross(ang_vel_b, ang_vel_b * inertia)  # w x I w
@@ -354,7 +355,7 @@ def physics_step(
     wing_cmd: (N,) in [0, 1].
     """
     if isinstance(params.thrust_max_n, Tensor):
-        thrust_cmd_n = torch.minimum(thrust_cmd_n, _col(params.thrust_max_n))
+        thrust_cmd_n = torch.minimum(thrust_cmd_n, as_column(params.thrust_max_n))
     else:
         thrust_cmd_n = thrust_cmd_n.clamp(max=params.thrust_max_n)
     opening, queue = servo_step(
@@ -370,8 +371,3 @@ def physics_step(
         thrust = motor_step(state.thrust_n, thrust_cmd_n, tau_s=params.motor_tau_s, dt_s=dt_s)
         state = rigid_body_step(state.replace(thrust_n=thrust), coef_scale, wind_w, params=params, dt_s=dt_s)
     return state
-
-
-def _col(x: float | Tensor) -> float | Tensor:
-    """A per-env (N,) tensor as a column (N, 1) for broadcasting over (N, k); floats pass through."""
-    return x.unsqueeze(-1) if isinstance(x, Tensor) and x.dim() == 1 else x

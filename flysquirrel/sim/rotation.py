@@ -152,3 +152,9 @@ def gravity_in_body(q: Tensor) -> Tensor:
 def quat_canonical(q: Tensor) -> Tensor:
     """Same rotation with w >= 0 (for comparisons)."""
     return torch.where(q[..., :1] < 0, -q, q)
+
+
+def as_column(x: float | Tensor) -> float | Tensor:
+    """A per-env (N,) tensor as a column (N, 1) for broadcasting over (N, k); floats (and tensors that
+    already broadcast) pass through."""
+    return x.unsqueeze(-1) if isinstance(x, Tensor) and x.dim() == 1 else x
