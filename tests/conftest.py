@@ -11,6 +11,16 @@ from flysquirrel.config import VehicleConfig
 from flysquirrel.sim.dynamics import ROTOR_SPIN, DynamicsParams
 
 
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """One torch intra-op thread for a test module (restored after it): batch-1 policies and small
+    rollouts are overhead-bound, and a second thread on the shared 2-core CPU made them up to 10x slower."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 def _dynamics_params(
     *,
     dtype: torch.dtype = torch.float64,

@@ -15,6 +15,8 @@ from flysquirrel.plots.demos import OPEN_THRESHOLD, opening_time, times_for
 
 TINY = VaeConfig(d_model=8, ff=16, heads=2, layers=1, latent=8)
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 
 def test_opening_time_hand_examples():
     # first a >= 0.5 at t = 1.2 s (0.4 is below, 0.5 counts): 1.2 - 1.25 = -0.05 s
@@ -31,15 +33,6 @@ def test_opening_time_hand_examples():
     # never reaches the threshold
     o = opening_time(np.array([0.0, 0.1]), np.array([0.0, OPEN_THRESHOLD - 1e-6]), t_b_s=1.5)
     assert math.isnan(o.rel_b_s) and not o.before_recording
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One torch thread, as `demos show` sets by default (restored after each test)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="module")

@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from flysquirrel import cli
 from flysquirrel.bench_policy import random_policy
-from flysquirrel.commands import evaluate as evaluate_cmd
+from flysquirrel.cli import main
 from flysquirrel.errors import ConfigError, DataError
 from flysquirrel.evaluate import (
     METRICS,
@@ -28,24 +27,7 @@ STEPS = 360  # (T + 0.5 s rest) * 240 Hz
 EPISODES = 3
 SEED = 3
 
-
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Batch-1 policies and small rollouts are overhead-bound: a second intra-op thread on the shared
-    2-core CPU made them up to 10x slower."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
-@pytest.fixture
-def main(monkeypatch):
-    """cli.main with `evaluate` registered (a no-op once cli.COMMANDS lists it)."""
-    entry = (("evaluate",), evaluate_cmd.EvaluateArgs, evaluate_cmd.run)
-    if entry[0] not in {path for path, _, _ in cli.COMMANDS}:
-        monkeypatch.setattr(cli, "COMMANDS", [*cli.COMMANDS, entry])
-    return cli.main
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +72,7 @@ def test_after_b_loses_more_speed_than_folded(after_b):
     )
 
 
-def test_same_seed_same_numbers_through_the_cli(after_b, main, capsys):
+def test_same_seed_same_numbers_through_the_cli(after_b, capsys):
     argv = ["evaluate", "--policy", "after-b", "--duration", str(T), "--episodes", str(EPISODES)]
     assert main([*argv, "--seed", str(SEED), "--no-open-loop", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -134,7 +116,7 @@ def test_bad_arguments_fail_before_flying():
         evaluate({}, duration_s=T, episodes=1, open_loop=False, schedules={"big": np.full(STEPS, 2.0)})
 
 
-def test_cli_table_for_a_policy_file(tmp_path, main, capsys):
+def test_cli_table_for_a_policy_file(tmp_path, capsys):
     path = tmp_path / "policy.pt"
     save_wing_policy(random_policy("naive", seed=5), path)
     argv = ["evaluate", "--policy", str(path), "--duration", str(T), "--episodes", "2", "--no-open-loop"]
@@ -155,7 +137,7 @@ def test_cli_table_for_a_policy_file(tmp_path, main, capsys):
         (["--policy", "folded", "--episodes", "0"], "--episodes must be >= 1"),
     ],
 )
-def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, main, capsys, extra, message):
+def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys, extra, message):
     torch.save({"kind": "flysquirrel.something/1"}, tmp_path / "other.pt")
     (tmp_path / "text.pt").write_text("not a checkpoint\n")
     names = {"MISSING": tmp_path / "missing.pt", "OTHER": tmp_path / "other.pt", "TEXT": tmp_path / "text.pt"}

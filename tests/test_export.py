@@ -7,32 +7,14 @@ import onnx
 import pytest
 import torch
 
-from flysquirrel import cli
 from flysquirrel.bench_policy import bench_policy, random_policy
-from flysquirrel.commands import export as export_cmd
+from flysquirrel.cli import main
 from flysquirrel.errors import ConfigError
 from flysquirrel.export import ONNX_KIND, DeployedController, export_onnx, onnx_session
 from flysquirrel.learn.vae import TransformerVae, save_base_policy
 from flysquirrel.learn.wing_policy import WingPolicy, build_actor_mlp, save_wing_policy
 
-
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Batch-1 policies and small rollouts are overhead-bound: a second intra-op thread on the shared
-    2-core CPU made them up to 10x slower."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
-@pytest.fixture
-def main(monkeypatch):
-    """cli.main with `export` registered (a no-op once cli.COMMANDS lists it)."""
-    entry = (("export",), export_cmd.ExportArgs, export_cmd.run)
-    if entry[0] not in {path for path, _, _ in cli.COMMANDS}:
-        monkeypatch.setattr(cli, "COMMANDS", [*cli.COMMANDS, entry])
-    return cli.main
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +74,7 @@ def test_exporting_leaves_a_live_policy_alone():
     assert not controller.training and not any(p.requires_grad for p in controller.parameters())
 
 
-def test_cli_exports_the_residual_policy_with_a_dynamic_batch(tmp_path, main, residual, capsys):
+def test_cli_exports_the_residual_policy_with_a_dynamic_batch(tmp_path, residual, capsys):
     save_wing_policy(residual, tmp_path / "policy.pt")
     out = tmp_path / "policy.onnx"
     assert main(["export", "--policy", str(tmp_path / "policy.pt"), "--onnx", str(out)]) == 0
@@ -118,7 +100,7 @@ def test_naive_policy_dynamo_export(tmp_path, naive):
         assert _onnx_error(tmp_path / "naive.onnx", naive, batch) <= 1e-5
 
 
-def test_torchscript_exporter_and_a_base_model_pt(tmp_path, main, residual, base):
+def test_torchscript_exporter_and_a_base_model_pt(tmp_path, residual, base):
     summary = export_onnx(residual, tmp_path / "residual.onnx", exporter="torchscript")
     assert summary["max_abs_err"] <= 1e-5
     save_base_policy(base, tmp_path / "model.pt")
@@ -129,7 +111,7 @@ def test_torchscript_exporter_and_a_base_model_pt(tmp_path, main, residual, base
         assert _onnx_error(tmp_path / "base.onnx", base, batch) <= 1e-5
 
 
-def test_refuses_to_overwrite_without_force(tmp_path, main, naive, capsys):
+def test_refuses_to_overwrite_without_force(tmp_path, naive, capsys):
     save_wing_policy(naive, tmp_path / "policy.pt")
     out = tmp_path / "policy.onnx"
     out.write_bytes(b"keep me")
@@ -144,7 +126,7 @@ def test_refuses_to_overwrite_without_force(tmp_path, main, naive, capsys):
 
 
 @pytest.mark.parametrize("content", ["text", "other-kind", "missing"])
-def test_non_policy_file_is_one_line_and_exit_2(tmp_path, main, capsys, content):
+def test_non_policy_file_is_one_line_and_exit_2(tmp_path, capsys, content):
     src = tmp_path / "thing.pt"
     if content == "text":
         src.write_text("hello\n")

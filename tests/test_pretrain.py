@@ -35,14 +35,7 @@ from flysquirrel.learn.pretrain import (
 )
 from flysquirrel.learn.vae import load_base_policy
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    # tiny batches gain nothing from threads, and threads spin badly on a busy 2-core machine
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _trajectory(flight: str, copy: int, k: int, base: float) -> DemoTrajectory:
