@@ -10,7 +10,6 @@ a temporary folder next to ``out`` and renamed into place, so an error leaves no
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -23,6 +22,7 @@ import numpy as np
 import tyro
 
 from flysquirrel.errors import ConfigError, DataError
+from flysquirrel.io import file_sha256
 from flysquirrel.learn.mocap import align_actions, read_action_csv, read_generic_csv, read_motive_csv
 
 INDEX_NAME = "flights.json"
@@ -62,10 +62,6 @@ class ImportArgs:
             raise ConfigError(f"rate_hz must be positive, got {self.rate_hz}; set --rate-hz 240")
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def _read_flight(
     mocap: Path, actions: Path, *, body: str, column_map: Path | None, rate_hz: float, max_gap_frames: int
 ) -> tuple[dict[str, np.ndarray], dict]:
@@ -94,9 +90,9 @@ def _read_flight(
     }
     entry = {
         "mocap": str(mocap),
-        "mocap_sha256": _sha256(mocap),
+        "mocap_sha256": file_sha256(mocap),
         "actions": str(actions),
-        "actions_sha256": _sha256(actions),
+        "actions_sha256": file_sha256(actions),
         "body": traj.body,
         "frame_rate_hz": traj.frame_rate_hz,
         "num_frames": len(traj.time_s),

@@ -23,7 +23,6 @@ recording that starts at rest with folded wings).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from collections.abc import Sequence
@@ -36,6 +35,7 @@ from torch import Tensor
 
 from flysquirrel.config import TrajectoryConfig, VehicleConfig
 from flysquirrel.errors import ConfigError, DataError
+from flysquirrel.io import file_sha256
 from flysquirrel.learn.dataset import FPS, STATE_DIM, DemoTrajectory, write_demos
 from flysquirrel.learn.mocap_generic import make_continuous
 from flysquirrel.sim.rotation import (
@@ -305,7 +305,7 @@ def load_imported(folder: Path, durations_s: Sequence[float]) -> tuple[list[Flig
         count[duration] = count.get(duration, 0) + 1
         name = flight_name(duration, count[duration])
         flights.append(Flight(name=name, duration_s=float(duration), **arrays))
-        sources[str(npz)] = hashlib.sha256(npz.read_bytes()).hexdigest()
+        sources[str(npz)] = file_sha256(npz)
         for key in ("mocap", "actions"):
             if key in entry and f"{key}_sha256" in entry:
                 sources[entry[key]] = entry[f"{key}_sha256"]

@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import hashlib
 import json
 import math
 import shutil
@@ -60,6 +59,7 @@ from torch import Tensor
 from tqdm.auto import tqdm
 
 from flysquirrel.errors import ConfigError, DataError
+from flysquirrel.io import file_sha256
 from flysquirrel.learn.dataset import STATE_NAMES, WindowDataset, load_windows, split_flights
 from flysquirrel.learn.vae import TransformerVae, VaeConfig, atomic_save, save_base_policy, vae_loss
 
@@ -221,14 +221,6 @@ def validation_mse(model: TransformerVae, data: WindowDataset, chunk: int = 1638
     for x, a in zip(data.windows.split(chunk), data.actions.split(chunk), strict=True):
         total += float(((model.act(x) - a) ** 2).sum())
     return total / len(data)
-
-
-def file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 22), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _config_from_dict(d: dict) -> PretrainConfig:

@@ -156,11 +156,15 @@ class TransformerVae(nn.Module):
         z = mu + torch.exp(0.5 * logvar) * torch.randn_like(mu) if self.training else mu
         return {"action": self.decode(z), "mu": mu, "logvar": logvar}
 
+    def action(self, x: Tensor) -> Tensor:
+        """Deterministic base action clip(decoder(mu), 0, 1), (B, H, obs) -> (B,), no dropout whatever mode
+        the module is in; the last encoder layer computes only the mu token. Traceable (export)."""
+        return self._decode(self._encode(x, train=False, outputs=1)[0], train=False).clamp(0.0, 1.0)
+
     def act(self, x: Tensor) -> Tensor:
-        """Deterministic base action clip(decoder(mu), 0, 1), (B, H, obs) -> (B,): no autograd, no dropout,
-        whatever mode the module is in; the last encoder layer computes only the mu token."""
+        """`action` without autograd (inference mode): what flies the drone."""
         with torch.inference_mode():
-            return self._decode(self._encode(x, train=False, outputs=1)[0], train=False).clamp_(0.0, 1.0)
+            return self.action(x)
 
     # The computation of torch.nn.TransformerEncoder/DecoderLayer (post-norm, ReLU, dropout on attention
     # weights, after attention, inside and after the feed-forward), written out token-major (L, B, d) so
@@ -282,21 +286,30 @@ def model_from_checkpoint(ckpt: object, path: Path) -> TransformerVae:
     return model
 
 
+def read_torch_file(path: Path, *, missing: str, unreadable: str) -> object:
+    """torch.load(weights_only=True) on the CPU; a DataError naming `path` when the file is missing
+    ("{path}: {missing}") or not a torch file ("{path}: {unreadable} ({error type}); ...")."""
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise DataError(f"{path}: {missing}") from None
+    except Exception as err:  # unpickling errors have many types; all mean "not our file"
+        raise DataError(f"{path}: {unreadable.format(error=type(err).__name__)}") from None
+
+
 def load_base_policy(path: Path) -> TransformerVae:
     """Load ``model.pt`` frozen for RL: eval mode, requires_grad False, on the CPU."""
     path = Path(path)
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise DataError(
-            f"{path}: no such base-policy file; run `flysquirrel pretrain` or fix the path"
-        ) from None
-    except Exception as err:  # unpickling errors have many types; all mean "not our file"
-        raise DataError(
-            f"{path}: unreadable as a torch checkpoint ({type(err).__name__}); "
-            "point to a model.pt written by `flysquirrel pretrain`"
-        ) from None
-    model = model_from_checkpoint(ckpt, path)
+    ckpt = read_torch_file(
+        path,
+        missing="no such base-policy file; run `flysquirrel pretrain` or fix the path",
+        unreadable="unreadable as a torch checkpoint ({error}); point to a model.pt written by `flysquirrel pretrain`",
+    )
+    return frozen(model_from_checkpoint(ckpt, path))
+
+
+def frozen(model: nn.Module) -> nn.Module:
+    """Eval mode (no dropout) and no gradients: how a loaded policy flies."""
     model.eval()
     model.requires_grad_(False)
     return model

@@ -23,7 +23,14 @@ from torch import Tensor, nn
 
 from flysquirrel.errors import DataError
 from flysquirrel.learn.dataset import HISTORY, STATE_DIM
-from flysquirrel.learn.vae import TransformerVae, atomic_save, checkpoint_dict, model_from_checkpoint
+from flysquirrel.learn.vae import (
+    TransformerVae,
+    atomic_save,
+    checkpoint_dict,
+    frozen,
+    model_from_checkpoint,
+    read_torch_file,
+)
 
 KIND = "flysquirrel.wingpolicy/1"
 MODES = ("residual", "naive")
@@ -84,10 +91,7 @@ class WingPolicy(nn.Module):
         raw = self.residual(obs)
         if self.base is None:
             return compose_naive(raw)
-        base_action = self.base._decode(
-            self.base._encode(obs.reshape(-1, HISTORY, STATE_DIM), train=False, outputs=1)[0], train=False
-        ).clamp(0.0, 1.0)
-        return compose_residual(base_action, raw, self.c_aux)
+        return compose_residual(self.base.action(obs.reshape(-1, HISTORY, STATE_DIM)), raw, self.c_aux)
 
     def act(self, windows: Tensor) -> Tensor:
         """(N, 3, 12) -> (N,), the interface `rollout.policy_wings` flies."""
@@ -144,39 +148,30 @@ def wing_policy_from_dict(ckpt: object, path: Path) -> WingPolicy:
     except (KeyError, TypeError, RuntimeError, ValueError) as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise DataError(f"{path}: inconsistent wing-policy file ({first}); {fix}") from None
-    policy.eval()
-    policy.requires_grad_(False)
-    return policy
+    return frozen(policy)
 
 
 def load_wing_policy(path: Path) -> WingPolicy:
     """Load ``policy.pt`` for flying (eval mode, no grad, CPU)."""
     path = Path(path)
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise DataError(f"{path}: no such policy file; run `flysquirrel train` or fix the path") from None
-    except Exception as err:  # unpickling errors have many types; all mean "not our file"
-        raise DataError(
-            f"{path}: unreadable as a torch file ({type(err).__name__}); point to a policy.pt from `flysquirrel train`"
-        ) from None
+    ckpt = read_torch_file(
+        path,
+        missing="no such policy file; run `flysquirrel train` or fix the path",
+        unreadable="unreadable as a torch file ({error}); point to a policy.pt from `flysquirrel train`",
+    )
     return wing_policy_from_dict(ckpt, path)
 
 
 def load_any_policy(path: Path):
     """A wing-policy file or a base-policy model.pt (both fly through `.act`), by the file's kind."""
     from flysquirrel.learn.vae import KIND as BASE_KIND
-    from flysquirrel.learn.vae import load_base_policy
 
     path = Path(path)
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise DataError(f"{path}: no such policy file; fix the path") from None
-    except Exception as err:
-        raise DataError(
-            f"{path}: unreadable as a torch file ({type(err).__name__}); point to a policy.pt or a model.pt"
-        ) from None
+    ckpt = read_torch_file(
+        path,
+        missing="no such policy file; fix the path",
+        unreadable="unreadable as a torch file ({error}); point to a policy.pt or a model.pt",
+    )
     if isinstance(ckpt, dict) and ckpt.get("kind") == BASE_KIND:
-        return load_base_policy(path)
+        return frozen(model_from_checkpoint(ckpt, path))
     return wing_policy_from_dict(ckpt, path)

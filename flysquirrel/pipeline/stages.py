@@ -16,17 +16,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from flysquirrel.io import write_json
+from flysquirrel.io import file_sha256, write_json
 
 RECORD = "stages.json"
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def stage_key(settings: object, inputs: Sequence[Path] = ()) -> str:
