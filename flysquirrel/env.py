@@ -141,8 +141,7 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Tensor, dict]:
         if seed is not None:
             self._gen.manual_seed(seed)
-        self._reset_envs(self._all)
-        return self.history_buf.reshape(self.num_envs, -1).clone(), {}
+        return self.reset_envs(self._all), {}
 
     def step(self, actions: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, dict]:
         """1. clip the action to [0, 1]; 2. fly one control period; 3. reward terms;
@@ -176,9 +175,30 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
             }
             info["_episode"] = done
             info["final_state"] = self.fs  # FlightState before the autoreset
-            self._reset_envs(done)
-            obs = self.history_buf.reshape(self.num_envs, -1).clone()
+            obs = self.reset_envs(done)
         return obs, reward, end, truncated, info
+
+    def reset_envs(self, mask: Tensor) -> Tensor:
+        """Start a new episode in the envs of `mask` (N,) now; returns the observation of all envs."""
+        self._reset_envs(mask)
+        return self.history_buf.reshape(self.num_envs, -1).clone()
+
+    def state_dict(self) -> dict:
+        """Everything that decides the next steps (flight, coefficients, history, wind, RNG): an exact resume."""
+        return {
+            "fs": self.fs,
+            "coef_scale": self.coef_scale,
+            "prev_action": self.prev_action,
+            "speed_b": self.speed_b,
+            "history_buf": self.history_buf,
+            "wind_w": self._wind_w,
+            "generator": self._gen.get_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.fs, self.coef_scale, self.prev_action = state["fs"], state["coef_scale"], state["prev_action"]
+        self.speed_b, self.history_buf, self._wind_w = state["speed_b"], state["history_buf"], state["wind_w"]
+        self._gen.set_state(state["generator"])
 
     def set_wind_w(self, wind_w: Tensor) -> None:
         """Wind in the world frame from the next step on, m/s: (3,) for all envs or (N, 3) per env

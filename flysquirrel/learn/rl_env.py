@@ -78,9 +78,7 @@ class WingTaskEnv(VecEnv):
                 self.finished[k].append(info["episode"][k][ended])
             self.finished["return"].append(self._return[ended])
             self.finished["mean_action_accel"].append((self._accel_sum / step_b.to(self._accel_sum.dtype))[ended])
-            self._return = torch.where(ended, 0.0, self._return)
-            self._accel_sum = torch.where(ended, 0.0, self._accel_sum)
-            self.episode_length_buf = torch.where(ended, 0, self.episode_length_buf)
+            self._clear_episode(ended)
             final = info["final_obs"]
             extras["final_obs"] = TensorDict({"policy": final}, batch_size=[self.num_envs], device=self.device)
         self._obs = obs
@@ -113,11 +111,8 @@ class WingTaskEnv(VecEnv):
             self.step(zero)
             mask = reset_at == k
             if bool(mask.any()):
-                self.env._reset_envs(mask)
-                self._obs = self.env.history_buf.reshape(n, -1).clone()
-                self._return = torch.where(mask, 0.0, self._return)
-                self._accel_sum = torch.where(mask, 0.0, self._accel_sum)
-                self.episode_length_buf = torch.where(mask, 0, self.episode_length_buf)
+                self._obs = self.env.reset_envs(mask)
+                self._clear_episode(mask)
         self.pop_finished()
         self.term_sums = dict.fromkeys(self.term_sums, 0.0)
 
@@ -127,17 +122,16 @@ class WingTaskEnv(VecEnv):
         self.finished = {k: [] for k in EPISODE_KEYS}
         return out
 
+    def _clear_episode(self, mask: Tensor) -> None:
+        """Per-episode accumulators back to zero for the envs starting a new episode."""
+        self._return = torch.where(mask, 0.0, self._return)
+        self._accel_sum = torch.where(mask, 0.0, self._accel_sum)
+        self.episode_length_buf = torch.where(mask, 0, self.episode_length_buf)
+
     def state_dict(self) -> dict:
-        """Everything that decides the next steps (for an exact resume)."""
-        e = self.env
+        """Everything that decides the next steps (for an exact resume): the drones' and ours."""
         return {
-            "fs": e.fs,
-            "coef_scale": e.coef_scale,
-            "prev_action": e.prev_action,
-            "speed_b": e.speed_b,
-            "history_buf": e.history_buf,
-            "wind_w": e._wind_w,
-            "generator": e._gen.get_state(),
+            "env": self.env.state_dict(),
             "obs": self._obs,
             "return": self._return,
             "accel_sum": self._accel_sum,
@@ -145,9 +139,6 @@ class WingTaskEnv(VecEnv):
         }
 
     def load_state_dict(self, state: dict) -> None:
-        e = self.env
-        e.fs, e.coef_scale, e.prev_action = state["fs"], state["coef_scale"], state["prev_action"]
-        e.speed_b, e.history_buf, e._wind_w = state["speed_b"], state["history_buf"], state["wind_w"]
-        e._gen.set_state(state["generator"])
+        self.env.load_state_dict(state["env"])
         self._obs, self._return, self._accel_sum = state["obs"], state["return"], state["accel_sum"]
         self.episode_length_buf = state["episode_length_buf"]
