@@ -79,10 +79,7 @@ def nominal_flight(
     `schedule_wings` on the same nominal drone it flies the same flight, bit for bit.
     """
     check_duration(duration_s)
-    env = FlySquirrelVecEnv(EnvConfig(num_envs=1, durations_s=(duration_s,), randomize_coefs=False), flight)
-    metrics, log = fly_episode(env, factory(env), record=True)
-    assert log is not None
-    return {k: float(v[0]) for k, v in metrics.items()}, log, log.wing_cmd[0].copy()
+    return nominal_flights({"flight": factory}, duration_s=duration_s, flight=flight)["flight"]
 
 
 class BlockEnv:

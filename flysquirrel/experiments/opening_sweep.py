@@ -13,9 +13,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from flysquirrel.config import FlightConfig
-from flysquirrel.env import EnvConfig, FlySquirrelVecEnv
+from flysquirrel.evaluate import fly_blocks
 from flysquirrel.experiments import check_episodes, make_table
-from flysquirrel.rollout import fly_episode
+from flysquirrel.sim.flight import FlightModel
 
 OFFSETS_S = (-0.4, -0.3, -0.2, -0.1, 0.0, 0.1, 0.2)
 
@@ -34,16 +34,19 @@ def run_opening_sweep(
     check_episodes(episodes)
     rows, data = [], {}
     for d in durations_s:
-        env = FlySquirrelVecEnv(
-            EnvConfig(num_envs=episodes, durations_s=(float(d),), randomize_coefs=True), flight, seed=seed
-        )
-        step_b = int(env.model.step_b[0])
+        step_b = int(FlightModel.build(flight, (float(d),)).step_b[0])
+        dt_s = flight.sim.control_dt_s
+
+        def opens_at(k: int):
+            return lambda env: (lambda obs, step: (step >= k).to(env.dtype))
+
+        schedules = {f"{off:+.2f}": opens_at(step_b + round(off / dt_s)) for off in offsets_s}
+        # every offset flies side by side in one batch, on the same coefficient draws
+        flown = fly_blocks(schedules, duration_s=float(d), episodes=episodes, seed=seed, flight=flight)
         per = {}
-        for off in offsets_s:
-            k = step_b + round(off / env.model.dt_s)
-            m, _ = fly_episode(env, lambda obs, step, k=k, dt=env.dtype: (step >= k).to(dt), seed=seed, record=False)
+        for name, (m, _) in flown.items():
             reward = speed_at_b * m["v_B"] + speed_decrease * np.abs(m["v_B"] - m["v_E"])
-            per[f"{off:+.2f}"] = {
+            per[name] = {
                 "v_B": float(np.mean(m["v_B"])),
                 "decreased_velocity": float(np.mean(m["decreased_velocity"])),
                 "reward": float(np.mean(reward)),
