@@ -15,7 +15,6 @@ import tyro
 
 from flysquirrel.errors import ConfigError, DataError
 
-WING_MODES = ("folded", "after-b", "open")
 SIM_EPISODES = {"smoke": 16, "default": 256, "paper": 1024}
 
 
@@ -129,7 +128,7 @@ def run(args: ReproduceArgs) -> int:
                 lambda mode=mode, d=d: steps.train_stage(out, preset, mode, d, seed, args.device),
             ))
     plan.append(("simulator", lambda: stage_key({"episodes": SIM_EPISODES[args.preset], "seed": seed}),
-                 lambda: simulator_stage(out, episodes=SIM_EPISODES[args.preset], seed=seed)))
+                 lambda: steps.simulator_stage(out, episodes=SIM_EPISODES[args.preset], seed=seed)))
     policies = [steps.policy_path(out, m, d) for m in MODES for d in DURATIONS_S]
     for d in DURATIONS_S:
         plan.append((
@@ -181,45 +180,3 @@ def print_summary(results: dict, console) -> None:
     console.print(table)
     timings = results["stage_timings_s"]
     console.print(f"stage wall time (this and earlier runs of the stages): {sum(timings.values()):.0f} s")
-
-
-def simulator_stage(out: Path, *, episodes: int, seed: int) -> list[Path]:
-    """Fly T in {2.0, 2.3, 2.6} s with each fixed wing mode; nominal and randomized coefficients."""
-    import numpy as np
-
-    from flysquirrel.calibrate import PAPER_DURATIONS_S, PAPER_NOMINAL_M_S, PAPER_RESIDUAL_M_S
-    from flysquirrel.config import FlightConfig
-    from flysquirrel.env import EnvConfig, FlySquirrelVecEnv
-    from flysquirrel.io import write_json
-    from flysquirrel.plots.flight import plot_flight
-    from flysquirrel.rollout import fixed_wings, fly_episode
-
-    flight = FlightConfig()
-    results: dict = {"schema": "flysquirrel.results.simulator/1", "episodes": episodes, "seed": seed, "cells": {}}
-    figures = []
-    for i, duration in enumerate(PAPER_DURATIONS_S):
-        cell: dict = {"paper_nominal": PAPER_NOMINAL_M_S[i], "paper_residual": PAPER_RESIDUAL_M_S[i]}
-        for mode in WING_MODES:
-            env = FlySquirrelVecEnv(EnvConfig(num_envs=1, durations_s=(duration,), randomize_coefs=False), flight)
-            nominal, log = fly_episode(env, fixed_wings(mode, env), record=True)
-            env_r = FlySquirrelVecEnv(
-                EnvConfig(num_envs=episodes, durations_s=(duration,), randomize_coefs=True), flight, seed=seed
-            )
-            rand, _ = fly_episode(env_r, fixed_wings(mode, env_r), seed=seed, record=False)
-            cell[mode] = {
-                "nominal_coefs": {k: float(v[0]) for k, v in nominal.items()},
-                "randomized": {k: {"mean": float(np.mean(v)), "std": float(np.std(v))} for k, v in rand.items()},
-            }
-            if mode in ("folded", "after-b"):
-                figures.append(plot_flight(
-                    log,
-                    env.model.times[0],
-                    out / "figures" / f"fig6-T{duration:.1f}-{mode}.png",
-                    thrust_max_n=flight.vehicle.thrust_max_n,
-                    title=f"T = {duration} s, wings {mode}: v_B - v_E = "
-                    f"{nominal['decreased_velocity'][0]:.3f} m/s (paper nominal {PAPER_NOMINAL_M_S[i]})",
-                ) or out / "figures" / f"fig6-T{duration:.1f}-{mode}.png")
-        results["cells"][f"{duration:.1f}"] = cell
-    path = out / "results" / "simulator.json"
-    write_json(path, results)
-    return [path, *figures]

@@ -100,6 +100,48 @@ def train_stage(run: Path, preset: ReproducePreset, mode: str, duration_s: float
 # ---------------------------------------------------------------------------------- evaluation
 
 
+WING_MODES = ("folded", "after-b", "open")
+
+
+def simulator_stage(out: Path, *, episodes: int, seed: int) -> list[Path]:
+    """Fly T in {2.0, 2.3, 2.6} s with each fixed wing mode; nominal and randomized coefficients (the
+    modes side by side in one batch, on the same draws)."""
+    from flysquirrel.calibrate import PAPER_DURATIONS_S, PAPER_NOMINAL_M_S, PAPER_RESIDUAL_M_S
+    from flysquirrel.config import FlightConfig, TrajectoryConfig
+    from flysquirrel.evaluate import fixed_factory, fly_blocks, nominal_flights
+    from flysquirrel.plots.flight import plot_flight
+    from flysquirrel.sim.trajectory import reference_times
+
+    flight = FlightConfig()
+    results: dict = {"schema": "flysquirrel.results.simulator/1", "episodes": episodes, "seed": seed, "cells": {}}
+    figures = []
+    modes = {mode: fixed_factory(mode) for mode in WING_MODES}
+    for i, duration in enumerate(PAPER_DURATIONS_S):
+        cell: dict = {"paper_nominal": PAPER_NOMINAL_M_S[i], "paper_residual": PAPER_RESIDUAL_M_S[i]}
+        nominal = nominal_flights(modes, duration_s=duration, flight=flight)
+        randomized = fly_blocks(modes, duration_s=duration, episodes=episodes, seed=seed, flight=flight)
+        for mode in WING_MODES:
+            metrics, log, _ = nominal[mode]
+            cell[mode] = {
+                "nominal_coefs": metrics,
+                "randomized": {k: {"mean": float(np.mean(v)), "std": float(np.std(v))}
+                               for k, v in randomized[mode][0].items()},
+            }
+            if mode in ("folded", "after-b"):
+                figures.append(plot_flight(
+                    log,
+                    reference_times(TrajectoryConfig(duration_s=duration)),
+                    out / "figures" / f"fig6-T{duration:.1f}-{mode}.png",
+                    thrust_max_n=flight.vehicle.thrust_max_n,
+                    title=f"T = {duration} s, wings {mode}: v_B - v_E = "
+                    f"{metrics['decreased_velocity']:.3f} m/s (paper nominal {PAPER_NOMINAL_M_S[i]})",
+                ))
+        results["cells"][f"{duration:.1f}"] = cell
+    path = out / "results" / "simulator.json"
+    write_json(path, results)
+    return [path, *figures]
+
+
 def pilot_factory(duration_s: float, seed: int):
     """The synthetic pilots of the demonstrations as a closed-loop controller (flight i % 3 per env)."""
     from flysquirrel.config import FlightConfig, TrajectoryConfig
