@@ -71,7 +71,7 @@ def run_folder(args: TrainArgs) -> Path:
 
 
 def run(args: TrainArgs) -> int:
-    import json
+    import os
 
     import torch
 
@@ -101,15 +101,12 @@ def run(args: TrainArgs) -> int:
         from flysquirrel.learn.vae import load_base_policy
 
         load_base_policy(base)  # a wrong file fails here, before the run folder is touched
-    import os
-
     rank = int(os.environ.get("RANK", "0"))  # under torchrun only rank 0 prepares and writes the folder
     out = run_folder(args) if rank == 0 else Path(args.out or default_out(args.mode, args.duration))
     if not args.resume and rank == 0:
-        from flysquirrel.learn.train import config_json
+        from flysquirrel.learn.train import run_config
 
-        out.mkdir(parents=True, exist_ok=True)
-        write_json(out / "config.json", json.loads(config_json(cfg, base)))
+        write_json(out / "config.json", run_config(cfg, base))
     result = train(cfg, out=out, base_path=base, resume=args.resume, progress=args.progress)
     last = result.last
     print(

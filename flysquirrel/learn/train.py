@@ -17,7 +17,6 @@ import contextlib
 import csv
 import dataclasses
 import io
-import json
 import math
 import os
 import time
@@ -417,5 +416,6 @@ def _append_csv(path: Path, row: dict) -> None:
         w.writerow(row)
 
 
-def config_json(cfg: TrainConfig, base_path: Path | None) -> str:
-    return json.dumps({"train": dataclasses.asdict(cfg), "base": str(base_path) if base_path else None}, indent=2)
+def run_config(cfg: TrainConfig, base_path: Path | None) -> dict:
+    """The run folder's config.json: the training config and the base it started from."""
+    return {"train": dataclasses.asdict(cfg), "base": str(base_path) if base_path else None}

@@ -209,28 +209,20 @@ def evaluate_stage(run: Path, preset: ReproducePreset, duration_s: float, seed: 
     # Table III's "pilot" open loop: the three recordings replayed, pooled
     result["open_loop"]["pilot"] = pooled([result["open_loop"].pop(name) for name in schedules])
     flights = run / "results" / "flights"
-    written = [save_log(flights / f"T{tkey(duration_s)}-{name}.npz", logs[name])
+    written = [save_npz(flights / f"T{tkey(duration_s)}-{name}.npz", **dataclasses.asdict(logs[name]))
                for name in ("nominal", "residual", "naive", "base")]
     pilots = np.stack(recorded)
-    written.append(save_array(flights / f"T{tkey(duration_s)}-pilot-actions.npy", pilots))
+    written.append(save_npz(flights / f"T{tkey(duration_s)}-pilot-actions.npz", actions=pilots))
     path = run / "results" / f"eval-T{tkey(duration_s)}.json"
     write_json(path, result)
     return [path, *written]
 
 
-def save_log(path: Path, log) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
+def save_npz(path: Path, **arrays: np.ndarray) -> Path:
+    """Compressed .npz, atomically."""
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
-            np.savez_compressed(f, **dataclasses.asdict(log))
-    return path
-
-
-def save_array(path: Path, arr: np.ndarray) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            np.save(f, arr)
+            np.savez_compressed(f, **arrays)
     return path
 
 
@@ -297,7 +289,8 @@ def figures_stage(run: Path, preset: ReproducePreset) -> list[Path]:
         t = tkey(d)
         logs = {name: load_log(flights / f"T{t}-{name}.npz") for name in ("nominal", "residual", "naive", "base")}
         time_s = logs["residual"].time_s[:-1]
-        pilots = np.load(flights / f"T{t}-pilot-actions.npy")
+        with np.load(flights / f"T{t}-pilot-actions.npz") as z:
+            pilots = z["actions"]
         k = min(len(time_s), pilots.shape[1])
         curves["naive RL"][t] = (time_s, logs["naive"].wing_cmd[0])
         curves["pilots (mean of 3)"][t] = (time_s[:k], pilots[:, :k].mean(axis=0))
