@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Literal
 
+from flysquirrel.commands import set_threads
 from flysquirrel.errors import ConfigError, DataError
 
 BODY = "flysquirrel"
@@ -274,12 +275,7 @@ def run_show(args: ShowArgs) -> int:
     from flysquirrel.learn.vae import load_base_policy
     from flysquirrel.plots.demos import plot_demos, read_originals
 
-    if args.threads is not None:
-        if args.threads < 1:
-            raise ConfigError(f"--threads must be >= 1, got {args.threads}")
-        import torch
-
-        torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     groups = read_originals(args.data)  # fail fast on a bad demo file or policy, before any flight
     paths = _labels(args.policy)
     for p in paths.values():

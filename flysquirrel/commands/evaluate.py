@@ -8,6 +8,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from flysquirrel.commands import set_threads
 from flysquirrel.errors import ConfigError
 
 METRIC_LABELS = {  # metric -> table row label (unit in parentheses: rich would read [..] as markup)
@@ -59,16 +60,12 @@ def run(args: EvaluateArgs) -> int:
     check_duration(args.duration)
     if args.episodes < 1:
         raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
-    if args.threads < 1:
-        raise ConfigError(f"--threads must be >= 1, got {args.threads}")
+    set_threads(args.threads)
     if not args.policy:
         raise ConfigError(f"--policy needs at least one policy.pt, model.pt or fixed mode ({', '.join(FIXED_MODES)})")
     names = list(args.policy) + [p.stem for p in args.schedule]
     if len(set(names)) != len(names) or NOMINAL in names:
         raise ConfigError(f"controller names must be unique and not {NOMINAL!r}: got {names}")
-    import torch
-
-    torch.set_num_threads(args.threads)
     console = Console(stderr=True)
     controllers = {}
     for spec in args.policy:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from flysquirrel.commands import set_threads
 from flysquirrel.errors import ConfigError
 
 DEFAULT_TARGET_VAL_MSE = 1.2e-3
@@ -65,14 +66,9 @@ def config_for(args: PretrainArgs):
 
 
 def run(args: PretrainArgs) -> int:
-    import torch
-
     from flysquirrel.learn.pretrain import pretrain
 
-    if args.threads is not None:
-        if args.threads < 1:
-            raise ConfigError(f"--threads must be >= 1, got {args.threads}")
-        torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     if args.resume and args.force:
         raise ConfigError("--resume and --force exclude each other; keep one")
     metrics = pretrain(

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from flysquirrel.commands import set_threads
 from flysquirrel.errors import ConfigError
 
 RUN_FILES = ("checkpoint.pt", "policy.pt", "metrics.csv", "summary.json", "config.json", "tb")
@@ -78,10 +79,7 @@ def run(args: TrainArgs) -> int:
     from flysquirrel.io import write_json
     from flysquirrel.learn.train import preset_config, train
 
-    if args.threads is not None:
-        if args.threads < 1:
-            raise ConfigError(f"--threads must be >= 1, got {args.threads}")
-        torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     if args.mode == "residual" and args.base is None:
         raise ConfigError("--mode residual needs --base PATH (a model.pt from `flysquirrel pretrain`)")
     if args.device.startswith("cuda") and not torch.cuda.is_available():
