@@ -28,6 +28,8 @@ import torch
 from flysquirrel.errors import ConfigError
 
 PAPER_C_AUX = {2.0: 0.75, 2.3: 0.75, 2.6: 1.0}
+CHECKPOINT_KIND = "flysquirrel.train-checkpoint/2"
+"""/2: the env's state nested under "env" (FlySquirrelVecEnv.state_dict)."""
 
 
 @dataclass(frozen=True)
@@ -309,7 +311,7 @@ def train(
             done_it = it + 1
             if done_it % cfg.save_interval == 0 or done_it == cfg.iterations:
                 state = {
-                    "kind": "flysquirrel.train-checkpoint/1",
+                    "kind": CHECKPOINT_KIND,
                     "config": dataclasses.asdict(cfg),
                     "iteration": done_it,
                     "history": history,
@@ -356,8 +358,12 @@ def _load_checkpoint(path: Path, cfg: TrainConfig) -> dict:
         raise DataError(
             f"{path}: corrupt checkpoint ({type(err).__name__}); delete it and rerun without --resume"
         ) from None
-    if not isinstance(ckpt, dict) or ckpt.get("kind") != "flysquirrel.train-checkpoint/1":
-        raise DataError(f"{path}: not a training checkpoint; delete it and rerun without --resume")
+    if not isinstance(ckpt, dict) or ckpt.get("kind") != CHECKPOINT_KIND:
+        kind = ckpt.get("kind") if isinstance(ckpt, dict) else None
+        raise DataError(
+            f"{path}: not a training checkpoint of this version (kind {kind!r}, expected {CHECKPOINT_KIND!r}); "
+            "delete it and rerun without --resume"
+        )
     if ckpt["config"] != dataclasses.asdict(cfg):
         changed = sorted(k for k, v in dataclasses.asdict(cfg).items() if ckpt["config"].get(k) != v)
         raise ConfigError(

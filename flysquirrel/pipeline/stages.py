@@ -19,11 +19,14 @@ from pathlib import Path
 from flysquirrel.io import file_sha256, write_json
 
 RECORD = "stages.json"
+FILES_VERSION = 2
+"""Version of what the stages write (bump when a stage's files change): part of every key, so a run
+folder from an older version reruns its stages instead of handing old files to new ones."""
 
 
 def stage_key(settings: object, inputs: Sequence[Path] = ()) -> str:
-    """sha256 of the settings (JSON) and of the input files' contents."""
-    blob = json.dumps(settings, sort_keys=True, default=str)
+    """sha256 of the settings (JSON), FILES_VERSION and the input files' contents."""
+    blob = json.dumps({"files_version": FILES_VERSION, "settings": settings}, sort_keys=True, default=str)
     hashes = [file_sha256(p) for p in inputs]
     return hashlib.sha256((blob + "|" + "|".join(hashes)).encode()).hexdigest()
 

@@ -87,13 +87,14 @@ def train_stage(run: Path, preset: ReproducePreset, mode: str, duration_s: float
     out = policy_path(run, mode, duration_s).parent
     base = run / "base" / "model.pt" if mode == "residual" else None
     with logged(run, f"train-{mode}-{tkey(duration_s)}"):
-        try:  # an interrupted training resumes exactly where it stopped
-            if not (out / "checkpoint.pt").exists():
-                raise FileNotFoundError
-            train(cfg, out=out, base_path=base, resume=True, progress=False)
-        except (FileNotFoundError, UserError):  # nothing to resume, or other settings: start over
-            shutil.rmtree(out, ignore_errors=True)
-            train(cfg, out=out, base_path=base, progress=False)
+        if (out / "checkpoint.pt").exists():
+            try:  # an interrupted training resumes exactly where it stopped
+                train(cfg, out=out, base_path=base, resume=True, progress=False)
+                return [out / "policy.pt", out / "metrics.csv"]
+            except UserError:  # a checkpoint of other settings (or a corrupt one): start over
+                pass
+        shutil.rmtree(out, ignore_errors=True)
+        train(cfg, out=out, base_path=base, progress=False)
     return [out / "policy.pt", out / "metrics.csv"]
 
 
