@@ -1,16 +1,17 @@
 """`flysquirrel train`: residual (or naive) PPO for one reference duration (paper §III-B; SPEC §7), or with
-`--task generalist` one policy for the maneuver family (issue 12 item 6; docs/generalist.md)."""
+`--task generalist` one policy for the maneuver family (issue 12 item 6; docs/generalist.md): residual PPO, or
+with `--method trigger` the event-triggered controller fitted by direct search (learn/trigger.py)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import tyro
 
 from flysquirrel.commands import FlightFlags
-from flysquirrel.config import PRESETS, FlightConfig, PresetName, TrainConfig
+from flysquirrel.config import PRESETS, FlightConfig, PresetName, TrainConfig, TriggerConfig
 from flysquirrel.config.files import flight_config_from_file
 from flysquirrel.errors import ConfigError
 from flysquirrel.io import write_json
@@ -37,6 +38,11 @@ class TrainArgs:
     """Show the progress bar."""
     config: Path | None = None
     """YAML/JSON file with any subset of the flight config's fields; flags override it."""
+    method: Literal["ppo", "trigger"] = "ppo"
+    """--task generalist only: 'ppo' (residual PPO on the base, the flags above) or 'trigger' (an opening threshold
+    on t - t_B learned from the reference and the measured state by CMA-ES on exact returns, --trigger.*; no base;
+    docs/generalist.md)."""
+    trigger: TriggerConfig = field(default_factory=TriggerConfig)
     flight: FlightFlags = field(default_factory=FlightConfig)
     train: Annotated[TrainConfig, tyro.conf.arg(name="")] = field(default_factory=lambda: PRESETS["default"].train)
 
@@ -58,6 +64,8 @@ def run(args: TrainArgs) -> int:
 
     cfg = args.train
     set_threads(args.threads)
+    if args.method == "trigger":
+        return _run_trigger(args)
     if cfg.mode == "residual" and args.base is None:
         raise ConfigError("--mode residual needs --base PATH (a model.pt from `flysquirrel pretrain`)")
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
@@ -79,4 +87,28 @@ def run(args: TrainArgs) -> int:
         f"last v_B {last.get('v_B', float('nan')):.3f}, v_E {last.get('v_E', float('nan')):.3f}, "
         f"v_B - v_E {last.get('decreased_velocity', float('nan')):.3f} m/s -> {out / 'policy.pt'}"
     )
+    return 0
+
+
+def _run_trigger(args: TrainArgs) -> int:
+    import dataclasses
+
+    from flysquirrel.commands import say
+    from flysquirrel.io import code_version
+    from flysquirrel.learn.train import prepare_run_folder
+    from flysquirrel.learn.trigger import train_trigger
+
+    if args.train.task != "generalist":
+        raise ConfigError("--method trigger is the generalist's (the maneuver family); add --task generalist")
+    if args.resume:
+        raise ConfigError("--method trigger has no checkpoints to resume (a fit takes minutes); drop --resume")
+    out = Path(args.out) if args.out is not None else Path("runs/train/trigger-generalist")
+    prepare_run_folder(out, resume=False, force=args.force)
+    write_json(out / "config.json", {"method": "trigger", "trigger": dataclasses.asdict(args.trigger),
+                                     "flight": dataclasses.asdict(args.flight), "code": code_version()})
+    summary = train_trigger(args.trigger, out=out, flight=args.flight, log=say)
+    val = summary["validation_return"]
+    print(f"train: trigger generalist in {summary['wall_s']:.0f} s; validation return {val['fitted']:.4f} vs "
+          f"{val['start']:.4f} for the best fixed schedule ({val['fitted_minus_start']:+.4f}), kept the "
+          f"{summary['kept'].split(' ')[0]} -> {out / 'policy.pt'}")
     return 0

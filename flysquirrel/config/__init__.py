@@ -27,6 +27,7 @@ from flysquirrel.config.flight import (
 from flysquirrel.config.learn import (
     PretrainConfig,
     TrainConfig,
+    TriggerConfig,
     VaeConfig,
 )
 from flysquirrel.config.presets import (
@@ -63,6 +64,7 @@ __all__ = [
     "SimConfig",
     "TrainConfig",
     "TrajectoryConfig",
+    "TriggerConfig",
     "VaeConfig",
     "VehicleConfig",
     "WingGeometry",

@@ -247,3 +247,35 @@ class TrainConfig:
         if self.init_std is not None:
             return self.init_std
         return self.init_std_residual if self.mode == "residual" else self.init_std_naive
+
+
+@dataclass(frozen=True)
+class TriggerConfig:
+    """The event-triggered generalist (`flysquirrel train --task generalist --method trigger`, learn/trigger.py):
+    a learned opening threshold on t - t_B from the reference and the measured state, fitted by CMA-ES on the
+    exact returns of `episodes` training maneuvers (seed) and kept only if it beats the best fixed schedule on
+    `validation_episodes` other maneuvers (seed + 10000)."""
+
+    episodes: int = 1024
+    """Training maneuvers; each is flown once folded and once per opening step of the window (~90 each)."""
+    validation_episodes: int = 256
+    """Validation maneuvers (seed + 10000), flown the same way."""
+    window_s: tuple[float, float] = (-0.30, 0.05)
+    """Range of the opening threshold on t - t_B, s (the per-maneuver oracle opens within -0.25..-0.03 s)."""
+    generations: int = 100
+    """CMA-ES generations."""
+    popsize: int = 24
+    """CMA-ES population per generation."""
+    seed: int = 0
+    """Seed of the training maneuvers (validation: seed + 10000) and of CMA-ES."""
+
+    def __post_init__(self) -> None:
+        if self.episodes < 16 or self.validation_episodes < 16:
+            raise ConfigError(f"trigger.episodes and trigger.validation_episodes must be >= 16, got "
+                              f"{self.episodes}, {self.validation_episodes}")
+        lo, hi = self.window_s
+        if not (-1.0 <= lo < hi <= 0.5):
+            raise ConfigError(f"trigger.window_s {self.window_s} must satisfy -1 <= lo < hi <= 0.5 (s relative to B)")
+        if self.generations < 1 or self.popsize < 4:
+            raise ConfigError(f"trigger.generations must be >= 1 and trigger.popsize >= 4, got "
+                              f"{self.generations}, {self.popsize}")

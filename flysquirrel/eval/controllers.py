@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flysquirrel.env import FlySquirrelVecEnv
+from flysquirrel.env import STATE_DIM, FlySquirrelVecEnv
 from flysquirrel.errors import DataError
 from flysquirrel.learn.export import OnnxPolicy
 from flysquirrel.learn.policy import load_any_policy
@@ -40,8 +40,19 @@ FOLDED: Factory = fixed_factory("folded")
 
 
 def policy_factory(policy) -> Factory:
-    """Closed loop through `policy.act((N, 3, 12)) -> (N,)` (a WingPolicy, a TransformerVae, an OnnxPolicy)."""
-    return lambda env: policy_wings(policy, env)
+    """Closed loop through `policy.act((N, 3, state_dim)) -> (N,)` (a WingPolicy, a TransformerVae, an OnnxPolicy,
+    a TriggerPolicy). A policy of the maneuver family (15 values per state) cannot fly the paper's env (12)."""
+
+    def make(env: FlySquirrelVecEnv) -> WingController:
+        need = getattr(policy, "state_dim", STATE_DIM)  # None: takes any (experiments.generalist.StatePrefix)
+        if need is not None and int(need) != env.state_dim:
+            raise DataError(
+                f"this policy reads {need} values per state but the env gives {env.state_dim}: a policy of the "
+                "maneuver family (`train --task generalist`) flies with `flysquirrel experiment generalist --policy "
+                "FILE`, a paper policy on one reference duration")
+        return policy_wings(policy, env)
+
+    return make
 
 
 def schedule_factory(schedule: np.ndarray) -> Factory:

@@ -54,11 +54,14 @@ class StatePrefix:
     """Flies a policy that reads the first `state_dim` values of each state (the base, a paper policy: 12) in an
     env whose states carry more (the maneuver's reference appended, env.MANEUVER_NAMES)."""
 
+    state_dim = None
+    """Any env state of at least `prefix` values (eval.controllers.policy_factory's check)."""
+
     def __init__(self, policy, state_dim: int) -> None:
-        self.policy, self.state_dim = policy, int(state_dim)
+        self.policy, self.prefix = policy, int(state_dim)
 
     def act(self, windows: torch.Tensor) -> torch.Tensor:
-        return self.policy.act(windows[..., : self.state_dim])
+        return self.policy.act(windows[..., : self.prefix])
 
 
 def flyable(policy) -> StatePrefix:

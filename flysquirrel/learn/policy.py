@@ -26,6 +26,8 @@ from torch import Tensor, nn
 
 from flysquirrel.env import HISTORY, STATE_DIM
 from flysquirrel.errors import DataError
+from flysquirrel.learn.trigger import KIND as TRIGGER_KIND
+from flysquirrel.learn.trigger import trigger_from_dict
 from flysquirrel.learn.vae import KIND as BASE_KIND
 from flysquirrel.learn.vae import (
     TransformerVae,
@@ -174,7 +176,8 @@ def load_wing_policy(path: Path) -> WingPolicy:
 
 
 def load_any_policy(path: Path):
-    """A wing-policy file or a base-policy model.pt (both fly through `.act`), by the file's kind."""
+    """A wing-policy file, a base-policy model.pt or a trigger policy (learn.trigger; all fly through `.act`), by
+    the file's kind."""
     path = Path(path)
     ckpt = read_torch_file(
         path,
@@ -183,4 +186,6 @@ def load_any_policy(path: Path):
     )
     if isinstance(ckpt, dict) and ckpt.get("kind") == BASE_KIND:
         return frozen(model_from_checkpoint(ckpt, path))
+    if isinstance(ckpt, dict) and ckpt.get("kind") == TRIGGER_KIND:
+        return trigger_from_dict(ckpt, path)
     return wing_policy_from_dict(ckpt, path)
