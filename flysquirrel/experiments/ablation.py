@@ -24,7 +24,7 @@ from flysquirrel.config import get_preset
 from flysquirrel.eval.controllers import FOLDED, policy_factory, schedule_factory
 from flysquirrel.eval.evaluate import fly_blocks
 from flysquirrel.eval.oracle import search
-from flysquirrel.io import write_json
+from flysquirrel.io import write_json, write_text
 from flysquirrel.learn.policy import load_wing_policy
 from flysquirrel.learn.train import read_metrics, train
 from flysquirrel.learn.vae import load_base_policy
@@ -99,7 +99,7 @@ def run_ablation(base: Path, out: Path, *, candidates: dict[str, dict] = CANDIDA
         results["cells"][f"{d:.1f}"] = cell
         log(f"evaluated T = {d} s")
     write_json(out / "ablation.json", results)
-    (out / "ablation.md").write_text(markdown(results))
+    write_text(out / "ablation.md", markdown(results))
     return results
 
 
