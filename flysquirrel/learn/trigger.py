@@ -235,7 +235,8 @@ def fit_trigger(train: FamilyGrid, validation: FamilyGrid, *, window_s: tuple[fl
         k = int(np.argmax(js))
         if js[k] > best_j:
             best_theta, best_j = np.asarray(xs[k]), js[k]
-        history.append({"generation": es.countiter, "best_train_return": best_j, "mean_train_return": float(np.mean(js))})
+        history.append({"generation": es.countiter, "best_train_return": best_j,
+                        "mean_train_return": float(np.mean(js))})
         if es.countiter % 25 == 0:
             say(f"trigger CMA-ES generation {es.countiter}: best train return {best_j:.4f} "
                 f"(start {max(j0):.4f})")

@@ -28,7 +28,7 @@ from flysquirrel import paper
 from flysquirrel.config import FlightConfig, get_preset, to_dict
 from flysquirrel.errors import ConfigError, DataError
 from flysquirrel.io import file_sha256, write_json
-from flysquirrel.pipeline import steps
+from flysquirrel.pipeline import beyond, steps
 from flysquirrel.pipeline.results import SCHEMA, assemble
 
 RECORD = "stages.json"
@@ -193,17 +193,17 @@ def build_plan(spec: steps.RunSpec) -> list[Stage]:
                       lambda: key({"members": preset.ensemble_members, "episodes": preset.ensemble_episodes,
                                    "seed": seed},
                                   [base, *policies, *(steps.oracle_path(out, d) for d in paper.DURATIONS_S),
-                                   steps.posterior_file()]),
-                      lambda log: steps.ensemble_stage(spec, log)))
+                                   beyond.posterior_file()]),
+                      lambda log: beyond.ensemble_stage(spec, log)))
     plan.append(Stage("variants",
                       lambda: key({"episodes": preset.experiment_episodes, "seed": seed, "coarse": preset.oracle_coarse,
-                                   "variants": list(steps.VARIANTS), "durations": preset.variant_durations_s},
+                                   "variants": list(beyond.VARIANTS), "durations": preset.variant_durations_s},
                                   [base, *policies, *(steps.oracle_path(out, d) for d in paper.DURATIONS_S)]),
-                      lambda log: steps.variants_stage(spec, log)))
+                      lambda log: beyond.variants_stage(spec, log)))
     plan.append(Stage("experiments",
                       lambda: key({"episodes": preset.experiment_episodes, "seed": seed,
                                    "unseen": preset.unseen_durations_s}, policies),
-                      lambda log: steps.experiments_stage(spec, log)))
+                      lambda log: beyond.experiments_stage(spec, log)))
     plan.append(Stage("artifacts", lambda: key({"video_fps": preset.video_fps, "seeds": preset.seeds},
                                                [base, *policies, out / "demos" / "demos.h5",
                                                 steps.flight_path(out, 2.3, steps.RESIDUAL),
