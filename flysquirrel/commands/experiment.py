@@ -24,7 +24,8 @@ class ExperimentArgs:
     the per-maneuver oracle; docs/generalist.md). The folded drone is always flown as the baseline."""
     wings: tuple[str, ...] = ("open", "after-b")
     """Wing controllers: folded | open | after-b | schedule:FILE | policy:FILE (model.pt, policy.pt or .onnx).
-    generalist: folded, open and after-b are built-in rows; each policy:FILE adds a row."""
+    generalist: folded, open and after-b are built-in rows; each policy:FILE (or NAME=policy:FILE, the row named
+    NAME) adds a row."""
     policy: str | None = None
     """generalist only: the controller under test, policy:FILE (a policy.pt of `flysquirrel train --task
     generalist`); its base flies as the base row."""
@@ -107,14 +108,20 @@ def _generalist(args: ExperimentArgs, episodes: int) -> dict:
     if args.policy is None:
         raise DataError("experiment generalist needs --policy policy:FILE (a policy.pt of `flysquirrel train "
                         "--task generalist`)")
-    specs = [w for w in args.wings if w not in FIXED_MODES]  # folded, open, after-b: built-in rows
-    for w in specs:
-        if not w.startswith("policy:"):
-            raise DataError(f"--wings {w!r}: the generalist table takes policy:FILE rows only (each maneuver has its "
-                            "own reference, so a schedule file does not fit; folded, open, after-b are built in)")
+    rows = {}  # row name -> spec
+    for w in args.wings:
+        if w in FIXED_MODES:  # folded, open, after-b: built-in rows
+            continue
+        name, sep, spec_w = w.partition("=policy:")
+        name, spec_w = (name, f"policy:{spec_w}") if sep and name else (w, w)
+        if not spec_w.startswith("policy:"):
+            raise DataError(f"--wings {w!r}: the generalist table takes policy:FILE or NAME=policy:FILE rows only "
+                            "(each maneuver has its own reference, so a schedule file does not fit; folded, open, "
+                            "after-b are built in)")
+        rows[name] = spec_w
     spec = args.policy if args.policy.startswith("policy:") else f"policy:{args.policy}"
     _, policy = parse_controller(spec)
-    others = {w: parse_controller(w)[1] for w in specs}
+    others = {name: parse_controller(w)[1] for name, w in rows.items()}
     return run_generalist(policy, others=others, episodes=episodes, seed=args.seed, flight=args.flight, log=say)
 
 

@@ -102,6 +102,13 @@ def test_train_method_trigger_end_to_end(tmp_path, capsys):
         summary["kept"].startswith("start")
     assert (out / "metrics.csv").read_text().count("\n") == 3  # header + 2 generations
     assert main(argv) == 2 and "--force" in capsys.readouterr().err  # an earlier run is never overwritten
+    exp = tmp_path / "exp"  # the trigger as the generalist under test, and once more as a named row
+    assert main(["experiment", "generalist", "--policy", str(out / "policy.pt"), "--episodes", "4",
+                 "--wings", f"same again=policy:{out / 'policy.pt'}", "--out", str(exp)]) == 0
+    table = json.loads((exp / "results.json").read_text())
+    rows = {row[0]: row for row in table["rows"]}
+    assert "same again" in rows and "base" not in table["data"]["controllers"]  # a trigger has no base
+    assert rows["same again"][1:] == rows["generalist"][1:]
     assert main(["fly", "--duration", "2.3", "--wings", f"policy:{out / 'policy.pt'}"]) == 2
     assert "15 values per state" in capsys.readouterr().err
     assert main(["train", "--method", "trigger", "--out", str(tmp_path / "x")]) == 2
