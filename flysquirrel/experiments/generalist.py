@@ -218,9 +218,9 @@ RESULTS_NAME, TABLE_NAME, PLOT_NAME = "results.json", "table.md", "generalist.pn
 def markdown_table(table: dict) -> str:
     """The table dict as a GitHub markdown table, with its title and description."""
 
-    def fmt(x) -> str:
+    def fmt(x) -> str:  # 4 decimals below 0.1: the margins over the best fixed schedule are ~0.002 of return
         if isinstance(x, float):
-            return f"{x:.3f}"
+            return f"{x:.4f}" if 0 < abs(x) < 0.1 else f"{x:.3f}"
         return str(x)
 
     lines = [f"### {table['title']}", "", "| " + " | ".join(table["columns"]) + " |",
