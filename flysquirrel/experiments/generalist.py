@@ -265,7 +265,7 @@ def plot_generalist(table: dict, path) -> None:
                          vmin=-gust, vmax=gust)
     axes[2].axhline(0.0, color="k", lw=0.8)
     axes[2].set_xlabel("reference duration T [s]", fontsize=9)
-    axes[2].set_ylabel("R(generalist) − R(best fixed), per maneuver", fontsize=9)
+    axes[2].set_ylabel("R(generalist) − R(best fixed)", fontsize=9)
     axes[2].grid(alpha=0.3)
     fig.colorbar(sc, ax=axes[2], label="braking gust peak [m/s] (+ tail wind)")
     fig.suptitle(f"generalist on {data['episodes']} test maneuvers of the family (paired, ± 1 s.e.; dashed: "
