@@ -79,7 +79,8 @@ class DeployedController(nn.Module):
     def __init__(self, policy: WingPolicy | TransformerVae) -> None:
         super().__init__()
         if not isinstance(policy, WingPolicy | TransformerVae):
-            raise DataError(f"cannot deploy a {type(policy).__name__}; give a WingPolicy or a TransformerVae")
+            raise DataError(f"cannot export a {type(policy).__name__} to ONNX (the event-triggered generalist flies "
+                            "from its policy.pt); pass a policy.pt of PPO training or a model.pt of pretraining")
         # a frozen copy: exporting from a live trainer must not switch its policy's mode or gradients
         self.policy = copy.deepcopy(policy)
         self.eval()
