@@ -67,7 +67,8 @@ def run(args: TrainArgs) -> int:
     if args.method == "trigger":
         return _run_trigger(args)
     if cfg.mode == "residual" and args.base is None:
-        raise ConfigError("--mode residual needs --base PATH (a model.pt from `flysquirrel pretrain`)")
+        extra = "; or --method trigger, which needs no base" if cfg.task == "generalist" else ""
+        raise ConfigError(f"--mode residual needs --base PATH (a model.pt from `flysquirrel pretrain`){extra}")
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError(f"--device {cfg.device}: CUDA is not available here; use --device cpu")
     base = args.base if cfg.mode == "residual" else None
