@@ -12,7 +12,7 @@ the drone measures, not only the reference it was given. theta_i = 0 for i >= 1 
 t_B + theta_0" for every maneuver.
 
 Why a direct search and not a gradient: the opening step is a step function of theta, and on this family the whole
-headroom over the best fixed schedule is ~0.01 of return (docs/generalist.md), far below what PPO's exploration
+headroom over the best fixed schedule is 0.007 of return (docs/generalist.md), far below what PPO's exploration
 noise resolves. The search is exact instead: every training maneuver is flown once with the wings folded (recording
 its states, which are what the policy sees up to its opening) and once per opening step of the window (the return
 of opening there and never closing), so the return of any theta is a table look-up, J(theta) = mean_j
@@ -76,6 +76,8 @@ class TriggerPolicy:
             raise DataError(f"trigger policy: theta needs {len(FEATURES) + 1} values, the feature mean and std "
                             f"{len(FEATURES)} each (std > 0)")
         self.window_s = (float(window_s[0]), float(window_s[1]))
+        if not self.window_s[0] < self.window_s[1]:
+            raise DataError(f"trigger policy: window_s {self.window_s} needs lo < hi")
         self.metrics = dict(metrics or {})
 
     def threshold_s(self, states: Tensor) -> Tensor:
