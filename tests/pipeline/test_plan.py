@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 
 import pytest
 
@@ -63,3 +64,12 @@ def test_ray_local_and_the_process_pool_write_the_same_files(tmp_path):
         assert set(book.record) == {s.name for s, _ in todo}
     ray.shutdown()
     assert len(out["pool"]) == 3 and out["pool"] == out["ray"]
+
+
+def test_compare_finds_every_difference_but_the_timings():
+    from flysquirrel.pipeline.compare import differences
+
+    a = {"table3": {"2.3": [1.0, 2.0]}, "created_utc": "x", "stage_timings_s": {"demos": 1.0}, "n": 1}
+    assert differences(a, json.loads(json.dumps(a))) == []
+    b = {"table3": {"2.3": [1.0, 2.5]}, "created_utc": "y", "stage_timings_s": {"demos": 2.0}, "extra": 0, "n": 1}
+    assert differences(a, b) == [("/extra", "missing in a"), ("/table3/2.3[1]", "2.0 vs 2.5")]
