@@ -33,21 +33,15 @@ included), so it is never below the fixed schedule on any maneuver: it knows tha
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Sequence
 
 import numpy as np
-import torch
-from torch import Tensor
 
 from flysquirrel.config import EnvConfig, FlightConfig, ManeuverConfig, RewardConfig, TrajectoryConfig
 from flysquirrel.env import FlySquirrelVecEnv
 from flysquirrel.errors import ConfigError
-from flysquirrel.rollout import WingController, fly_episode, schedule_wings, stats
-
-NEVER = 1_000_000
-"""A closing offset past the end of every episode: the wings never close."""
+from flysquirrel.rollout import NEVER, fly_episode, fly_relative, schedule_wings, stats
 
 
 def step_schedule(num_steps: int, open_step: int, close_step: int | None = None) -> np.ndarray:
@@ -169,41 +163,6 @@ def refine_cmaes(duration_s: float, start: dict, *, episodes: int = 64, seed: in
 
 
 # ---------------------------------------------------------------------- the maneuver family
-
-
-def step_at_d_table(model) -> Tensor:
-    """(R,) long: the first control step at or after t_D of each reference of a flight model."""
-    return torch.tensor([math.ceil(t.t_d / model.dt_s - 1e-9) for t in model.times], device=model.step_at_b.device)
-
-
-def relative_wings(env, open_rel_b: Tensor, close_rel_d: Tensor) -> WingController:
-    """Step schedules timed on each env's own reference, (N,) long offsets in control steps:
-    a_t = 1 for step_at_b + open_rel_b <= k < step_at_d + close_rel_d (NEVER: no closing), else 0. The reference
-    is read from the env at every step (an env or an eval.evaluate.BlockEnv), so it follows the episode's draw."""
-    at_d = step_at_d_table(env.model)
-
-    def ctrl(obs: Tensor, step: Tensor) -> Tensor:
-        idx = env.fs.dur_idx
-        return ((step >= env.model.step_at_b[idx] + open_rel_b) & (step < at_d[idx] + close_rel_d)).to(env.dtype)
-
-    return ctrl
-
-
-def fly_relative(open_rel_b: np.ndarray, close_rel_d: np.ndarray, *, env_cfg: EnvConfig, seed: int,
-                 flight: FlightConfig, max_envs: int = 16384) -> np.ndarray:
-    """Episode returns (C, E) of C x E relative step schedules (offsets (C, E), env_cfg.num_envs = E maneuvers):
-    schedule (c, j) flies maneuver j, every block c meets the same draws. Batches of at most max_envs envs."""
-    c, e = open_rel_b.shape
-    per = max(1, max_envs // e)
-    out = []
-    for lo in range(0, c, per):
-        rows = slice(lo, min(c, lo + per))
-        k = rows.stop - rows.start
-        env = FlySquirrelVecEnv(dataclasses.replace(env_cfg, num_envs=k * e, coef_repeat=k), flight, seed=seed)
-        o, c_ = (torch.as_tensor(np.asarray(x[rows]).reshape(-1), device=env.device) for x in (open_rel_b, close_rel_d))
-        metrics, _ = fly_episode(env, relative_wings(env, o, c_), seed=seed, record=False)
-        out.append(metrics.episode_return.reshape(k, e))
-    return np.concatenate(out)
 
 
 def maneuver_draws(env_cfg: EnvConfig, *, seed: int, flight: FlightConfig) -> dict[str, list[float]]:

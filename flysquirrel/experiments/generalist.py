@@ -37,9 +37,9 @@ from flysquirrel.env import STATE_DIM, FlySquirrelVecEnv
 from flysquirrel.errors import ConfigError
 from flysquirrel.eval.controllers import Factory, policy_factory
 from flysquirrel.eval.evaluate import BlockEnv
-from flysquirrel.eval.oracle import NEVER, relative_wings, search_family
+from flysquirrel.eval.oracle import search_family
 from flysquirrel.experiments import cell, check_episodes, make_table
-from flysquirrel.rollout import EpisodeMetrics, fly_episode, paired_stats, stats
+from flysquirrel.rollout import NEVER, EpisodeMetrics, fly_episode, paired_stats, relative_wings, stats
 
 TEST_SEED_OFFSET = 20_000
 """The test maneuvers are seeded by seed + this (training: seed, validation: seed + 10000)."""
@@ -70,7 +70,7 @@ def flyable(policy) -> StatePrefix:
 
 
 def relative_factory(open_rel_b, close_rel_d=NEVER) -> Factory:
-    """A step schedule timed on each maneuver's reference (eval.oracle.relative_wings): one offset for all
+    """A step schedule timed on each maneuver's reference (rollout.relative_wings): one offset for all
     maneuvers or one per maneuver, control steps."""
 
     def make(env) -> Callable:

@@ -39,7 +39,7 @@ from flysquirrel.config import EnvConfig, FlightConfig, ManeuverConfig, Trajecto
 from flysquirrel.env import HISTORY, MANEUVER_NAMES, PREV_ACTION, STATE_DIM, STATE_NAMES, FlySquirrelVecEnv
 from flysquirrel.errors import ConfigError, DataError
 from flysquirrel.learn.vae import atomic_save
-from flysquirrel.rollout import fly_episode
+from flysquirrel.rollout import NEVER, fly_episode, fly_relative
 
 KIND = "flysquirrel.triggerpolicy/1"
 STATE_NAMES_15 = (*STATE_NAMES, *MANEUVER_NAMES)
@@ -160,24 +160,13 @@ def fly_grid(maneuvers: ManeuverConfig, *, episodes: int, seed: int, window_s: t
     fly_episode(env, folded, seed=seed, record=False)
     if bool(torch.isnan(states).any()):
         raise ConfigError(f"trigger window {window_s} s reaches outside some maneuver's flight; narrow it")
-    per = max(1, max_envs // episodes)
-    returns = []
-    for lo in range(0, rel.size, per):
-        block = rel[lo: lo + per]
-        k = block.size
-        big = FlySquirrelVecEnv(dataclasses.replace(cfg, num_envs=k * episodes, coef_repeat=k), flight, seed=seed)
-        offsets = torch.as_tensor(np.repeat(block, episodes))
-
-        def opened(obs: Tensor, step: Tensor, big=big, offsets=offsets) -> Tensor:
-            return (step >= big.step_at_b + offsets).to(big.dtype)
-
-        metrics, _ = fly_episode(big, opened, seed=seed, record=False)
-        returns.append(metrics.episode_return.reshape(k, episodes))
-        if log is not None:
-            log(f"trigger grid (seed {seed}): {min(lo + per, rel.size)}/{rel.size} opening steps flown")
+    opens = np.repeat(rel[:, None], episodes, axis=1)  # every opening step of the window for every maneuver
+    grid_log = None if log is None else (lambda msg: log(f"trigger grid (seed {seed}): {msg}"))
+    returns = fly_relative(opens, np.full_like(opens, NEVER), env_cfg=cfg, seed=seed, flight=flight,
+                           max_envs=max_envs, log=grid_log)
     s = states.numpy()
     return FamilyGrid(rel_steps=rel, time_rel_b_s=s[..., TIME_REL_B], states=s,
-                      returns=np.concatenate(returns).T.astype(np.float64), seed=seed)
+                      returns=returns.T.astype(np.float64), seed=seed)
 
 
 def opening_index(policy: TriggerPolicy, grid: FamilyGrid) -> np.ndarray:

@@ -9,8 +9,8 @@ import torch
 
 from flysquirrel.config import EnvConfig, FlightConfig, ManeuverConfig, TrajectoryConfig
 from flysquirrel.env import FlySquirrelVecEnv
-from flysquirrel.eval.oracle import NEVER, fly_relative, relative_wings, search_family, step_at_d_table
-from flysquirrel.rollout import fly_episode
+from flysquirrel.eval.oracle import search_family
+from flysquirrel.rollout import NEVER, fly_episode, fly_relative, relative_wings, step_at_d_table
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 FLIGHT = FlightConfig()
