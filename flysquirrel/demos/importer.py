@@ -11,9 +11,6 @@ a temporary folder next to ``out`` and renamed into place, so an error leaves no
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +19,7 @@ import numpy as np
 
 from flysquirrel.demos.mocap import align_actions, read_action_csv, read_generic_csv, read_motive_csv
 from flysquirrel.errors import ConfigError, DataError
-from flysquirrel.io import disk_full_error, file_sha256, is_disk_full, replace_dir, umask_mode
+from flysquirrel.io import atomic_dir, file_sha256
 
 INDEX_NAME = "flights.json"
 INDEX_FORMAT = "flysquirrel-flights-1"
@@ -94,23 +91,13 @@ def import_flights(
         for m, a in pairs
     ]
     names = [f"flight_{i:02d}.npz" for i in range(len(flights))]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
+    with atomic_dir(out) as tmp:  # on any error nothing is written and an old `out` stays as it was
         entries = []
         for name, (arrays, entry) in zip(names, flights, strict=True):
             np.savez(tmp / name, **arrays)
             entries.append({"file": name, **entry})
         index = {"format": INDEX_FORMAT, "body": body, "frame_rate_hz": rate_hz, "flights": entries}
         (tmp / INDEX_NAME).write_text(json.dumps(index, indent=2) + "\n")
-        for p in (tmp, *tmp.iterdir()):  # mkdtemp makes 0700: give the folder and files the usual modes
-            os.chmod(p, umask_mode(0o777 if p.is_dir() else 0o666))
-        replace_dir(tmp, out)
-    except BaseException as err:
-        shutil.rmtree(tmp, ignore_errors=True)
-        if is_disk_full(err):
-            raise disk_full_error(out) from None
-        raise
     return [out / name for name in names]
 
 
