@@ -13,7 +13,7 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "flysquirrel"
 LAYERS = (
-    ("errors", "io", "paper"),
+    ("errors", "io", "paper", "runfolder"),
     ("config",),
     ("sim",),
     ("env", "rollout"),

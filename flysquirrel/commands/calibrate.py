@@ -10,7 +10,8 @@ from pathlib import Path
 
 from flysquirrel.commands import FlightFlags, say
 from flysquirrel.config import FlightConfig
-from flysquirrel.io import refuse_existing, write_bytes
+from flysquirrel.io import write_bytes
+from flysquirrel.runfolder import run_folder
 
 QUICK = {"walkers": 14, "steps": 2, "sobol_base": 2, "thin_to": 28, "compile": False}
 """--quick: a smoke-test budget (tens of seconds; a result of no statistical value): 14 walkers x 2 steps,
@@ -115,11 +116,7 @@ def show(path: Path, as_json: bool) -> int:
 def run(args: CalibrateArgs) -> int:
     if args.show is not None:
         return show(args.show, args.json)
-    import torch
-
-    from flysquirrel.experiments.calibrate import CalibrationConfig, Likelihood, run_calibration
-    from flysquirrel.experiments.calibration.posterior import packaged_path
-    from flysquirrel.experiments.calibration.report import update_docs
+    from flysquirrel.experiments.calibrate import CalibrationConfig, Likelihood
 
     budget = {"walkers": args.walkers, "steps": args.steps, "sobol_base": args.sobol_base, "thin_to": args.thin_to,
               "compile": args.compile}
@@ -127,7 +124,17 @@ def run(args: CalibrateArgs) -> int:
         budget |= QUICK
     cfg = CalibrationConfig(**budget, move=args.move, seed=args.seed,
                             likelihood=Likelihood(args.sigma_nominal_rel, args.sigma_gain_m_s))
-    refuse_existing(args.out, force=args.force, what="--out")
+    with run_folder(args.out, force=args.force, resumable=False, clear=False):  # locked until the end
+        return _calibrate(args, cfg)
+
+
+def _calibrate(args: CalibrateArgs, cfg) -> int:
+    import torch
+
+    from flysquirrel.experiments.calibrate import run_calibration
+    from flysquirrel.experiments.calibration.posterior import packaged_path
+    from flysquirrel.experiments.calibration.report import update_docs
+
     if args.docs and not (args.docs_dir / "calibration.md").is_file():
         from flysquirrel.errors import ConfigError
 

@@ -153,10 +153,12 @@ def _print_summary(summary: dict) -> None:
 def run_generate(args: GenerateArgs) -> int:
     """pilot -> mocap CSVs -> import -> augment, in one go; prints the summary."""
     from flysquirrel.demos.generate import generate_demos
+    from flysquirrel.runfolder import hold
 
-    summary = generate_demos(args.out, seed=args.seed, augment=_augment_config(args), durations_s=args.durations,
-                             flights_per_duration=args.flights_per_duration, crop_after_b=args.crop_after_b,
-                             force=args.force)
+    with hold(args.out):  # one process per run folder; generate_demos decides refuse / force under it
+        summary = generate_demos(args.out, seed=args.seed, augment=_augment_config(args), durations_s=args.durations,
+                                 flights_per_duration=args.flights_per_duration, crop_after_b=args.crop_after_b,
+                                 force=args.force)
     print("pilot opening time relative to t_B (negative = before B; the paper's humans all opened before B):")
     for f in summary["flights"]:
         print(f"  {f['name']}: {f['open_minus_t_b_s']:+.3f} s (k_L {f['coef_scale'][0]:.2f}, "

@@ -45,12 +45,14 @@ class PretrainArgs:
 def run(args: PretrainArgs) -> int:
     from flysquirrel.commands import set_threads
     from flysquirrel.learn.pretrain import pretrain
+    from flysquirrel.runfolder import hold
 
     set_threads(args.threads)
     if args.resume and args.force:
         raise ConfigError("--resume and --force exclude each other; keep one")
-    metrics = pretrain(args.data, args.out, args.pretrain, resume=args.resume, force=args.force,
-                       progress=args.progress)
+    with hold(args.out):  # one process per run folder; pretrain() decides refuse / resume / force under it
+        metrics = pretrain(args.data, args.out, args.pretrain, resume=args.resume, force=args.force,
+                           progress=args.progress)
     best, epoch = metrics.get("best_val_mse", float("nan")), metrics.get("best_epoch")
     print(f"pretrain: {metrics.get('epoch', 0)} epochs, best val MSE {best:.3e} (epoch {epoch}), "
           f"{metrics.get('wall_s', 0.0):.0f} s -> {Path(args.out) / 'model.pt'}")

@@ -15,6 +15,7 @@ from flysquirrel.config import PRESETS, FlightConfig, PresetName, TrainConfig, T
 from flysquirrel.config.files import flight_config_from_file
 from flysquirrel.errors import ConfigError
 from flysquirrel.io import write_json
+from flysquirrel.runfolder import run_folder
 
 
 @dataclass(frozen=True)
@@ -54,12 +55,13 @@ class TrainArgs:
 
 
 def run(args: TrainArgs) -> int:
+    import contextlib
     import os
 
     import torch
 
     from flysquirrel.commands import set_threads
-    from flysquirrel.learn.train import prepare_run_folder, run_config, train
+    from flysquirrel.learn.train import RUN_FILES, run_config, train
     from flysquirrel.learn.vae import load_base_policy
 
     cfg = args.train
@@ -76,11 +78,11 @@ def run(args: TrainArgs) -> int:
         load_base_policy(base)  # a wrong file fails here, before the run folder is touched
     name = f"{cfg.mode}-T{cfg.duration_s:.2f}" if cfg.task == "paper" else f"{cfg.mode}-{cfg.task}"
     out = Path(args.out) if args.out is not None else Path("runs/train") / name
-    if int(os.environ.get("RANK", "0")) == 0:  # under torchrun only rank 0 prepares and writes the folder
-        prepare_run_folder(out, resume=args.resume, force=args.force)
-        if not args.resume:
+    rank0 = int(os.environ.get("RANK", "0")) == 0  # under torchrun only rank 0 locks, prepares and writes the folder
+    with run_folder(out, resume=args.resume, force=args.force, holds=RUN_FILES) if rank0 else contextlib.nullcontext():
+        if rank0 and not args.resume:
             write_json(out / "config.json", run_config(cfg, base, args.flight))
-    result = train(cfg, out=out, base_path=base, resume=args.resume, progress=args.progress, flight=args.flight)
+        result = train(cfg, out=out, base_path=base, resume=args.resume, progress=args.progress, flight=args.flight)
     last = result.last
     print(
         f"train: {cfg.mode} {f'T = {cfg.duration_s} s' if cfg.task == 'paper' else 'generalist'}, "
@@ -96,7 +98,7 @@ def _run_trigger(args: TrainArgs) -> int:
 
     from flysquirrel.commands import say
     from flysquirrel.io import code_version
-    from flysquirrel.learn.train import prepare_run_folder
+    from flysquirrel.learn.train import RUN_FILES
     from flysquirrel.learn.trigger import train_trigger
 
     if args.train.task != "generalist":
@@ -104,10 +106,10 @@ def _run_trigger(args: TrainArgs) -> int:
     if args.resume:
         raise ConfigError("--method trigger has no checkpoints to resume (a fit takes minutes); drop --resume")
     out = Path(args.out) if args.out is not None else Path("runs/train/trigger-generalist")
-    prepare_run_folder(out, resume=False, force=args.force)
-    write_json(out / "config.json", {"method": "trigger", "trigger": dataclasses.asdict(args.trigger),
-                                     "flight": dataclasses.asdict(args.flight), "code": code_version()})
-    summary = train_trigger(args.trigger, out=out, flight=args.flight, log=say)
+    with run_folder(out, force=args.force, holds=RUN_FILES, resumable=False):
+        write_json(out / "config.json", {"method": "trigger", "trigger": dataclasses.asdict(args.trigger),
+                                         "flight": dataclasses.asdict(args.flight), "code": code_version()})
+        summary = train_trigger(args.trigger, out=out, flight=args.flight, log=say)
     val = summary["validation_return"]
     print(f"train: trigger generalist in {summary['wall_s']:.0f} s; validation return {val['fitted']:.4f} vs "
           f"{val['start']:.4f} for the best fixed schedule ({val['fitted_minus_start']:+.4f}), kept the "

@@ -24,17 +24,12 @@ from flysquirrel.demos.importer import import_flights
 from flysquirrel.demos.pilot import fly_pilots, write_mocap
 from flysquirrel.errors import ConfigError, DataError
 from flysquirrel.io import write_json
+from flysquirrel.runfolder import prepare
 
 BODY = "flysquirrel"
 """Rigid-body name of the synthetic Motive exports."""
 MANIFEST = "manifest.json"
 MANIFEST_KIND = "flysquirrel.demos-manifest/1"
-
-
-def _refuse(paths: list[Path], force: bool) -> None:
-    for p in paths:
-        if p.exists() and not force and not (p.is_dir() and not any(p.iterdir())):
-            raise DataError(f"{p}: already exists; choose another --out or pass --force to replace it")
 
 
 def generate_demos(
@@ -55,7 +50,8 @@ def generate_demos(
         raise ConfigError("durations is empty; pass e.g. --durations 2.0 2.3 2.6")
     out = Path(out)
     mocap_dir, flights_dir, h5 = out / "mocap", out / "flights", out / "demos.h5"
-    _refuse([mocap_dir, flights_dir, h5], force)  # before an expensive run, not after it
+    # before an expensive run, not after it; --force: the stage replaces them as it writes
+    prepare(out, force=force, holds=(mocap_dir.name, flights_dir.name, h5.name), clear=False, resumable=False)
     pilot_cfg = PilotConfig(seed=seed)
     wall = {}
     t0 = time.perf_counter()

@@ -48,7 +48,6 @@ import csv
 import dataclasses
 import json
 import math
-import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -62,8 +61,9 @@ from flysquirrel.config import PretrainConfig, VaeConfig
 from flysquirrel.demos.dataset import WindowDataset, load_windows, split_flights
 from flysquirrel.env import PREV_ACTION
 from flysquirrel.errors import ConfigError, DataError
-from flysquirrel.io import file_sha256
-from flysquirrel.learn.vae import TransformerVae, atomic_save, save_base_policy, vae_loss
+from flysquirrel.io import file_sha256, write_json
+from flysquirrel.learn.vae import TransformerVae, atomic_save, read_torch_file, save_base_policy, vae_loss
+from flysquirrel.runfolder import prepare
 
 STATE_KIND = "flysquirrel.pretrain-state/1"
 CSV_FIELDS = (
@@ -147,12 +147,15 @@ def can_resume(out: Path, cfg: PretrainConfig, data_path: Path) -> bool:
         return False
     try:
         saved = json.loads((out / "config.json").read_text())
-    except json.JSONDecodeError:
+    except ValueError:  # not JSON, not UTF-8
         raise DataError(f"{out / 'config.json'}: not JSON; delete the run folder or pick another --out") from None
+    if not isinstance(saved, dict):
+        return False
     same = saved.get("pretrain") == json.loads(json.dumps(dataclasses.asdict(cfg)))
     if not same or saved.get("data_sha256") != file_sha256(data_path):
         return False
-    state = torch.load(out / "checkpoint.pt", map_location="cpu", weights_only=True)
+    state = read_torch_file(out / "checkpoint.pt", missing="no checkpoint",
+                            unreadable="corrupt checkpoint ({error}); delete it to start the pretraining over")
     return isinstance(state, dict) and state.get("kind") == STATE_KIND
 
 
@@ -163,31 +166,30 @@ def _prepare_run_folder(
     if resume:
         if not (out / "checkpoint.pt").is_file() or not (out / "config.json").is_file():
             raise ConfigError(f"{out}: nothing to resume (no checkpoint.pt/config.json); drop --resume")
-        saved = json.loads((out / "config.json").read_text())
-        if _config_from_dict(saved["pretrain"]) != cfg or saved["data_sha256"] != record["data_sha256"]:
+        try:
+            saved = json.loads((out / "config.json").read_text())
+            started = _config_from_dict(saved["pretrain"])
+        except (ValueError, KeyError, TypeError, ConfigError) as err:  # not JSON, not our record
+            raise DataError(f"{out / 'config.json'}: not a pretraining record ({type(err).__name__}); start a new "
+                            "run with --force") from None
+        if started != cfg or saved.get("data_sha256") != record["data_sha256"]:
             diff = [k for k, v in dataclasses.asdict(cfg).items() if saved["pretrain"].get(k) != v]
             raise ConfigError(
                 f"{out} was started with other settings ({diff or 'data file'} differ); "
                 "resume with the same preset, flags and data, or start a new --out"
             )
-        state = torch.load(out / "checkpoint.pt", map_location="cpu", weights_only=True)
+        state = read_torch_file(out / "checkpoint.pt", missing="nothing to resume; drop --resume",
+                                unreadable="corrupt checkpoint ({error}); start a new run with --force")
         if not isinstance(state, dict) or state.get("kind") != STATE_KIND:
             raise DataError(
                 f"{out / 'checkpoint.pt'}: not a pretraining checkpoint; start a new run with --force"
             )
         return state
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"run folder {out} is a file; pass a folder to --out")
-    if out.exists() and any(out.iterdir()):
-        if not force:
-            raise ConfigError(
-                f"run folder {out} is not empty; pass --force to overwrite or --resume to continue"
-            )
-        for name in ("config.json", "metrics.csv", "checkpoint.pt", "model.pt"):
-            (out / name).unlink(missing_ok=True)
-        shutil.rmtree(out / "tb", ignore_errors=True)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(record, indent=2) + "\n")
+    if force:  # an earlier pretraining's files go; anything else in the folder stays
+        prepare(out, force=True, holds=("config.json", "metrics.csv", "checkpoint.pt", "model.pt", "tb"))
+    else:
+        prepare(out)  # refuses a non-empty folder
+    write_json(out / "config.json", record)
     return None
 
 

@@ -20,7 +20,6 @@ import dataclasses
 import io
 import math
 import os
-import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,14 +31,18 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from flysquirrel.config import EnvConfig, FlightConfig, ManeuverConfig, TrainConfig
-from flysquirrel.env import HISTORY, FlySquirrelVecEnv
+from flysquirrel.env import HISTORY, FlySquirrelVecEnv, ManeuverDraw
 from flysquirrel.errors import ConfigError, DataError
 from flysquirrel.io import atomic_path, write_json
 from flysquirrel.learn.policy import WingPolicy, policy_dict, save_wing_policy
 from flysquirrel.learn.ppo import WingPPO
 from flysquirrel.learn.task import WingTaskEnv
-from flysquirrel.learn.vae import atomic_save, frozen, load_base_policy
+from flysquirrel.learn.vae import atomic_save, frozen, load_base_policy, read_torch_file
 from flysquirrel.rollout import fly_episode, policy_wings
+from flysquirrel.runfolder import prepare
+from flysquirrel.sim.control import ControllerState
+from flysquirrel.sim.dynamics import VehicleState
+from flysquirrel.sim.flight import FlightState
 
 CHECKPOINT_KIND = "flysquirrel.train-checkpoint/4"
 """/4: with the best validated snapshot; /3: the env's state with `speed_at_b`, without the wind."""
@@ -330,23 +333,30 @@ def _better(best: dict | None, validation: dict, iteration: int, alg, cfg: Train
             "policy": policy_dict(snapshot_policy(alg, cfg, base).cpu())}
 
 
+CHECKPOINT_TYPES: tuple[type, ...] = (FlightState, VehicleState, ControllerState, ManeuverDraw)
+"""The only classes a checkpoint may hold besides tensors and plain containers (the env's state dataclasses of
+tensors): torch.load(weights_only=True) rebuilds these and refuses every other global, so no file runs code."""
+
+
 def read_checkpoint(path: Path, device: str = "cpu") -> dict:
     """A training checkpoint of this version; DataError naming the file when it is missing, unreadable or
     of another kind."""
     if not path.exists():
         raise DataError(f"{path}: no checkpoint to resume from; start the run without --resume")
-    try:
-        ckpt = torch.load(path, map_location=device, weights_only=False)
-    except Exception as err:  # unpickling errors have many types; all mean "not a checkpoint"
-        raise DataError(
-            f"{path}: corrupt checkpoint ({type(err).__name__}); delete it and rerun without --resume"
-        ) from None
+    return _checked(read_torch_file(path, missing="no checkpoint to resume from; start the run without --resume",
+                                    unreadable="corrupt checkpoint ({error}); delete it and rerun without --resume",
+                                    allow=CHECKPOINT_TYPES, map_location=device), path)
+
+
+def _checked(ckpt: object, path: Path) -> dict:
     if not isinstance(ckpt, dict) or ckpt.get("kind") != CHECKPOINT_KIND:
         kind = ckpt.get("kind") if isinstance(ckpt, dict) else None
         raise DataError(
-            f"{path}: not a training checkpoint of this version (kind {kind!r}, expected {CHECKPOINT_KIND!r}); "
-            "delete it and rerun without --resume"
+            f"{path}: not a training checkpoint of this version (kind {str(kind)[:60]!r}, expected "
+            f"{CHECKPOINT_KIND!r}); delete it and rerun without --resume"
         )
+    if not isinstance(ckpt.get("config"), dict):
+        raise DataError(f"{path}: training checkpoint without its config; delete it and rerun without --resume")
     return ckpt
 
 
@@ -360,11 +370,10 @@ def checkpoint_resumable(path: Path, cfg: TrainConfig) -> bool:
     or it is of another kind or config; an unreadable file is a DataError, never silently replaced)."""
     if not Path(path).exists():
         return False
-    try:
-        ckpt = torch.load(path, map_location=cfg.device, weights_only=False)
-    except Exception as err:  # unpickling errors have many types
-        raise DataError(f"{path}: corrupt checkpoint ({type(err).__name__}); delete it to start the run over") from None
-    return isinstance(ckpt, dict) and ckpt.get("kind") == CHECKPOINT_KIND and not changed_settings(ckpt, cfg)
+    ckpt = read_torch_file(path, missing="no checkpoint", allow=CHECKPOINT_TYPES, map_location=cfg.device,
+                           unreadable="corrupt checkpoint ({error}); delete it to start the run over")
+    return (isinstance(ckpt, dict) and ckpt.get("kind") == CHECKPOINT_KIND and isinstance(ckpt.get("config"), dict)
+            and not changed_settings(ckpt, cfg))
 
 
 def _load_checkpoint(path: Path, cfg: TrainConfig) -> dict:
@@ -379,23 +388,10 @@ def _load_checkpoint(path: Path, cfg: TrainConfig) -> dict:
 
 
 def prepare_run_folder(out: Path, *, resume: bool, force: bool) -> Path:
-    """Refuse to overwrite an earlier run in `out` unless `force` (then its files go); `resume` keeps it."""
-    out = Path(out)
-    if resume and force:
-        raise ConfigError("--resume and --force exclude each other; keep one")
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out} is a file; pass a folder for the run")
-    existing = [name for name in RUN_FILES if (out / name).exists()]
-    if existing and not resume:
-        if not force:
-            raise ConfigError(
-                f"run folder {out} already holds a run ({existing[0]}); pass --resume to continue it, "
-                "--force to replace it, or pick another --out"
-            )
-        for name in existing:
-            p = out / name
-            shutil.rmtree(p) if p.is_dir() else p.unlink()
-    return out
+    """Refuse to overwrite an earlier run in `out` unless `force` (then its files go); `resume` keeps it
+    (`runfolder.prepare`, the helper of every stage; `runfolder.run_folder` also locks the folder)."""
+    prepare(out, resume=resume, force=force, holds=RUN_FILES)
+    return Path(out)
 
 
 def _iteration_row(it: int, env, alg, losses: dict, *, collect_s: float, update_s: float, prev: dict) -> dict:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
@@ -253,13 +254,18 @@ def model_from_checkpoint(ckpt: object, path: Path) -> TransformerVae:
     return model
 
 
-def read_torch_file(path: Path, *, missing: str, unreadable: str) -> object:
-    """torch.load(weights_only=True) on the CPU; a DataError naming `path` when the file is missing
-    ("{path}: {missing}") or not a torch file ("{path}: {unreadable} ({error type}); ...")."""
+def read_torch_file(path: Path, *, missing: str, unreadable: str, allow: Sequence[type] = (),
+                    map_location: str = "cpu") -> object:
+    """torch.load(weights_only=True): tensors, plain containers and the classes of `allow` only, so a crafted
+    file cannot run code. A DataError naming `path` when the file is missing ("{path}: {missing}") or not
+    such a torch file ("{path}: {unreadable} ({error type}); ...")."""
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        with torch.serialization.safe_globals(list(allow)):
+            return torch.load(path, map_location=map_location, weights_only=True)
     except FileNotFoundError:
         raise DataError(f"{path}: {missing}") from None
+    except IsADirectoryError:
+        raise DataError(f"{path}: a folder, not a torch file; {missing.split('; ', 1)[-1]}") from None
     except Exception as err:  # unpickling errors have many types; all mean "not our file"
         raise DataError(f"{path}: {unreadable.format(error=type(err).__name__)}") from None
 

@@ -30,6 +30,7 @@ from flysquirrel.errors import ConfigError, DataError
 from flysquirrel.io import file_sha256, write_json
 from flysquirrel.pipeline import beyond, steps
 from flysquirrel.pipeline.results import SCHEMA, assemble
+from flysquirrel.runfolder import run_folder
 
 RECORD = "stages.json"
 FILES_VERSION = 3
@@ -54,7 +55,12 @@ class StageBook:
     @classmethod
     def open(cls, run_dir: Path) -> StageBook:
         path = Path(run_dir) / RECORD
-        record = json.loads(path.read_text()) if path.exists() else {}
+        try:
+            record = json.loads(path.read_text()) if path.exists() else {}
+        except ValueError:  # not JSON, not UTF-8
+            record = None
+        if not isinstance(record, dict) or not all(isinstance(v, dict) for v in record.values()):
+            raise DataError(f"{path}: not a stage record; delete it (the stages rerun) or pass --force")
         return cls(Path(run_dir), record)
 
     def is_done(self, name: str, key: str) -> bool:
@@ -227,10 +233,18 @@ def run_pipeline(out: Path, *, preset_name: str, seed: int = 0, device: str = "c
     out = Path(out)
     spec = steps.RunSpec(out=out, preset_name=preset_name, seed=seed, device=device, flight=flight)
     config = run_config(spec)
-    check_folder(out, config, force=force)
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
-    out.mkdir(parents=True, exist_ok=True)
+    # one process per run folder: the lock is held until results.json is written (stages.json is rewritten
+    # atomically under it); a folder of the same run continues, another run is refused unless --force
+    with run_folder(out, resume=not force, force=force, clear=False):
+        check_folder(out, config, force=force)
+        return _run_locked(spec, config, workers=workers, ray_address=ray_address, on_event=on_event)
+
+
+def _run_locked(spec: steps.RunSpec, config: dict, *, workers: int, ray_address: str | None,
+                on_event: Event | None) -> dict:
+    out, preset_name, seed = spec.out, spec.preset_name, spec.seed
     write_json(out / "config.json", config)
     emit = on_event or (lambda kind, stage, data: None)
     book = StageBook.open(out)
