@@ -5,8 +5,10 @@ first line is the description in `flysquirrel --help`, its fields' docstrings th
 and a runner; tyro turns the dataclass into flags. Two flags set the defaults the others override:
 `--preset NAME` (pretrain, train: the preset's config) and `--config FILE` (the flight config).
 
-Every error a user can fix - an unknown command or flag, a bad value, a bad file - is one line on stderr
-and exit code 2, tyro's own parse errors included (rendered from its message, with its "did you mean").
+Every error a user can fix - an unknown command or flag, a bad value, a bad file, an output path that cannot
+be written - is one line on stderr and exit code 2, tyro's own parse errors included (rendered from its
+message, with its "did you mean"). A simulation that reaches a non-finite state is one line and exit code 3.
+`--debug` (anywhere) or FLYSQUIRREL_DEBUG=1 shows the traceback instead.
 """
 
 from __future__ import annotations
@@ -42,7 +44,8 @@ from flysquirrel.commands import (
 )
 from flysquirrel.config import PRESETS
 from flysquirrel.config.files import flight_config_from_file
-from flysquirrel.errors import UserError
+from flysquirrel.config.limits import check_command
+from flysquirrel.errors import SimulationError, UserError
 from flysquirrel.io import is_disk_full
 
 PROG = "flysquirrel"
@@ -244,19 +247,47 @@ def main(argv: list[str] | None = None) -> int:
     if argv[0] == "--version":
         print(f"{PROG} {version()}")
         return 0
+    debug = "--debug" in argv or os.environ.get("FLYSQUIRREL_DEBUG", "") not in ("", "0")
+    argv = [a for a in argv if a != "--debug"]
+    if not argv:
+        return _fail(f"missing command; see `{PROG} --help`")
     cmd, rest, error = _find(argv)
     if cmd is None:
         return 0 if error == "" else _fail(error)
     try:
         args = _parse(cmd, rest)
+        check_command(args)  # devices, sizes, durations: before anything is built
         return int(cmd.run(args) or 0)
     except UserError as exc:
-        return _fail(str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__)
+        if debug:
+            raise
+        return _fail(_first_line(exc))
+    except SimulationError as exc:  # the config is valid but the flight diverged: exit 3, not bad usage
+        if debug:
+            raise
+        print(f"error: {_first_line(exc)} (FLYSQUIRREL_DEBUG=1 or --debug for the traceback)", file=sys.stderr)
+        return SIMULATION_EXIT
+    except OSError as exc:  # an output path that is a file, a read-only folder, a full disk
+        if debug:
+            raise
+        where = getattr(exc, "filename", None) or "a file"
+        if is_disk_full(exc):
+            return _fail(f"{where}: no space left on device; free some space and rerun")
+        return _fail(f"{where}: {exc.strerror or type(exc).__name__}; pick another --out or fix its permissions")
     except Exception as exc:  # a write outside io.atomic_path (a log line, TensorBoard) on a full disk
         if not is_disk_full(exc):
             raise
         where = getattr(exc, "filename", None) or "a file"
         return _fail(f"{where}: no space left on device; free some space and rerun")
+
+
+SIMULATION_EXIT = 3
+"""Exit code of a simulation that reached a non-finite state (2: bad input, 1: a bug)."""
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0][:2000] if text else type(exc).__name__
 
 
 if __name__ == "__main__":

@@ -403,11 +403,35 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
         return self.history_buf.reshape(self.num_envs, -1)
 
     def _raise_nonfinite(self, bad: Tensor) -> None:
-        ids = bad.nonzero().flatten().tolist()
-        raise SimulationError(
-            f"non-finite state in env ids {ids[:20]} at steps {self.fs.step[bad][:20].tolist()}; "
-            "check the config (gains, dt, substeps)"
-        )
+        raise SimulationError(nonfinite_message(self.fs, bad))
+
+
+NONFINITE_FEEDS = {
+    "pos_w": "vehicle.mass_kg, aero.*, sim.control_hz, sim.substeps",
+    "vel_w": "vehicle.mass_kg, vehicle.body_drag_cda_m2, aero.air_density_kg_m3, aero.area_factor, sim.substeps",
+    "quat_wb": "vehicle.inertia_kg_m2, control.*_gains, sim.control_hz, sim.substeps",
+    "ang_vel_b": "vehicle.inertia_kg_m2, control.*_gains, vehicle.arm_*_m, sim.control_hz, sim.substeps",
+    "thrust_n": "vehicle.thrust_max_n, vehicle.motor_tau_s, control.*_gains, sim.control_hz",
+    "wing_opening": "servo.rate_limit_deg_s, servo.delay_s",
+}
+"""The config fields that feed each state quantity (the message of a non-finite state names them)."""
+
+
+def nonfinite_message(fs: FlightState, bad: Tensor) -> str:
+    """One line: the first non-finite quantity of the first bad env, its step, the config fields that feed it."""
+    env = int(bad.nonzero()[0, 0])
+    step = int(fs.step[env])
+    quantity, feeds = "the observation", "the config (gains, sim.control_hz, sim.substeps)"
+    for part, state in (("vehicle", fs.vehicle), ("ctrl", fs.ctrl)):
+        for name, value in vars(state).items():
+            if isinstance(value, Tensor) and value.is_floating_point() and not bool(torch.isfinite(value[env]).all()):
+                quantity, feeds = f"{part}.{name}", NONFINITE_FEEDS.get(name, feeds)
+                break
+        else:
+            continue
+        break
+    return (f"the simulation diverged: {quantity} is not finite in env {env} (of {int(bad.sum())} bad) at control "
+            f"step {step}; check the config fields that feed it ({feeds})")
 
 
 def _maneuver_bounds(cfg: EnvConfig, state_dim: int) -> tuple[np.ndarray, np.ndarray]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from flysquirrel import paper
+from flysquirrel.config.ranges import check_ranges
 from flysquirrel.errors import ConfigError
 
 
@@ -47,6 +48,7 @@ class PilotConfig:
                      "fold_hesitation_std_s", "fold_hesitation_s"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"pilot.{name} must be >= 0, got {getattr(self, name)}")
+        check_ranges(self)
 
 
 
@@ -86,6 +88,7 @@ class AugmentConfig:
                               f"{self.lowpass_hz}; e.g. 30")
         if self.lowpass_order < 1:
             raise ConfigError(f"lowpass_order must be >= 1, got {self.lowpass_order}")
+        check_ranges(self)
 
     @property
     def method(self) -> str:

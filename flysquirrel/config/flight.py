@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from flysquirrel import paper
+from flysquirrel.config.ranges import check_ranges
 from flysquirrel.errors import ConfigError
 
 
@@ -102,6 +103,7 @@ class VehicleConfig:
             raise ConfigError(
                 f"vehicle.battery_sag_per_kj must be <= 1 /kJ (a few 1e-3 is physical), got {self.battery_sag_per_kj}"
             )
+        check_ranges(self)
 
     @property
     def thrust_min_n(self) -> float:
@@ -131,6 +133,7 @@ class ServoConfig:
         _positive("servo.rate_limit_deg_s", self.rate_limit_deg_s)
         if self.delay_s < 0:
             raise ConfigError(f"servo.delay_s must be >= 0, got {self.delay_s}")
+        check_ranges(self)
 
     @property
     def rate_limit_rad_s(self) -> float:
@@ -215,6 +218,7 @@ class WingGeometry:
                 raise ConfigError(f"wing.{name} must be +1 or -1 (assembly mode), got {getattr(self, name)!r}")
         if not 0 < self.front_root_m < self.front_hem_m:
             raise ConfigError("wing needs 0 < front_root_m < front_hem_m ({1} and {2} along the front arm)")
+        check_ranges(self)
 
     @property
     def servo_range_rad(self) -> float:
@@ -292,6 +296,7 @@ class AeroConfig:
         lo, hi = self.coef_scale_range
         if not 0 <= lo <= hi:
             raise ConfigError(f"aero.coef_scale_range must satisfy 0 <= lo <= hi, got {self.coef_scale_range}")
+        check_ranges(self)
 
 
 @dataclass(frozen=True)
@@ -327,6 +332,7 @@ class ControlConfig:
                 raise ConfigError(f"control.{name} must be three positive numbers (c1, c2, lambda), got {gains}")
         if self.integral_limit_rad_s < 0:
             raise ConfigError("control.integral_limit_rad_s must be >= 0")
+        check_ranges(self)
 
 
 @dataclass(frozen=True)
@@ -358,6 +364,7 @@ class TrajectoryConfig:
                 raise ConfigError(f"trajectory.{name} must be in (0, 1), got {getattr(self, name)}")
         if self.rest_s < 0:
             raise ConfigError(f"trajectory.rest_s must be >= 0, got {self.rest_s}")
+        check_ranges(self)
 
 
 INTEGRATORS = ("midpoint", "euler", "rk4")
@@ -389,6 +396,7 @@ class SimConfig:
             raise ConfigError(f"sim.integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
         if self.dtype not in ("float32", "float64"):
             raise ConfigError(f"sim.dtype must be 'float32' or 'float64', got {self.dtype!r}")
+        check_ranges(self)
 
     @property
     def control_dt_s(self) -> float:

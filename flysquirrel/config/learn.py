@@ -12,6 +12,7 @@ from typing import Annotated, Literal
 import tyro
 
 from flysquirrel import paper
+from flysquirrel.config.ranges import check_ranges
 from flysquirrel.errors import ConfigError
 
 
@@ -49,6 +50,7 @@ class VaeConfig:
             raise ConfigError(f"vae.dropout must be in [0, 1), got {self.dropout}")
         if self.kl_weight < 0:
             raise ConfigError(f"vae.kl_weight must be >= 0, got {self.kl_weight}")
+        check_ranges(self)
 
 
 @dataclass(frozen=True)
@@ -117,6 +119,7 @@ class PretrainConfig:
                 f"pretrain.batch_unit {self.batch_unit!r} or lr_schedule {self.lr_schedule!r} "
                 "unknown; use 'window'/'flight' and 'constant'/'cosine'"
             )
+        check_ranges(self)
 
 
 TASKS = ("paper", "generalist")
@@ -233,6 +236,7 @@ class TrainConfig:
             raise ConfigError(f"train.max_episode_steps must be >= 1 or None, got {self.max_episode_steps}")
         if not (0 < self.gamma <= 1 and 0 <= self.lam <= 1):
             raise ConfigError(f"need 0 < gamma <= 1 and 0 <= lam <= 1, got {self.gamma}, {self.lam}")
+        check_ranges(self)
 
     @property
     def resolved_c_aux(self) -> float:
@@ -279,3 +283,4 @@ class TriggerConfig:
         if self.generations < 1 or self.popsize < 4:
             raise ConfigError(f"trigger.generations must be >= 1 and trigger.popsize >= 4, got "
                               f"{self.generations}, {self.popsize}")
+        check_ranges(self)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from flysquirrel.config.learn import PretrainConfig, TrainConfig
+from flysquirrel.config.ranges import check_ranges
 from flysquirrel.errors import ConfigError
 
 PresetName = Literal["smoke", "default", "paper"]
@@ -53,6 +54,9 @@ class Preset:
     """Render the side-view animation."""
     video_fps: int = 30
     """Frames per second of the side-by-side MP4 (1280x720) written into figures/; 0: none."""
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

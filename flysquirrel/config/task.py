@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 from flysquirrel import paper
 from flysquirrel.config.flight import TrajectoryConfig
+from flysquirrel.config.ranges import check_ranges
 from flysquirrel.errors import ConfigError
 
 REWARD_FORMS = ("dense", "sparse")
@@ -28,6 +29,7 @@ class RewardConfig:
     def __post_init__(self) -> None:
         if self.form not in REWARD_FORMS:
             raise ConfigError(f"reward.form must be 'dense' or 'sparse', got {self.form!r}")
+        check_ranges(self)
 
 
 def _grid(lo: float, hi: float, count: int) -> tuple[float, ...]:
@@ -83,6 +85,7 @@ class ManeuverConfig:
                 raise ConfigError(f"maneuvers.{name} must satisfy {lo_ok} <= lo <= hi <= {hi_ok}, got {(lo, hi)}")
         if not (self.gust_peak_max_m_s >= 0 and math.isfinite(self.gust_peak_max_m_s)):
             raise ConfigError(f"maneuvers.gust_peak_max_m_s must be a finite number >= 0, got {self.gust_peak_max_m_s}")
+        check_ranges(self)
 
     @property
     def durations_s(self) -> tuple[float, ...]:
@@ -151,3 +154,4 @@ class EnvConfig:
         if self.maneuvers is not None and self.gust_peak_m_s:
             raise ConfigError("gust_peak_m_s and maneuvers exclude each other: the maneuver family draws its own "
                               "gusts (maneuvers.gust_peak_max_m_s)")
+        check_ranges(self)
