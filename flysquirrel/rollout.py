@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -143,9 +144,9 @@ class FlightLog:
     def load(path: Path) -> FlightLog:
         path = Path(path)
         try:
-            with np.load(path) as z:
+            with np.load(path, allow_pickle=False) as z:  # arrays only: no object arrays, no pickle
                 return FlightLog(**{k: z[k] for k in z.files})
-        except (OSError, ValueError, TypeError) as err:
+        except (OSError, ValueError, TypeError, EOFError, KeyError, zipfile.BadZipFile) as err:  # truncated too
             raise DataError(f"{path}: not a flight log ({type(err).__name__}); point to a results/flights/*.npz "
                             "written by `flysquirrel reproduce`") from None
 

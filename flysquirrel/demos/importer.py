@@ -11,6 +11,7 @@ a temporary folder next to ``out`` and renamed into place, so an error leaves no
 from __future__ import annotations
 
 import json
+import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -149,8 +150,12 @@ def read_imported(folder: Path, durations_s: Sequence[float]) -> tuple[list[Flig
         npz = folder / entry["file"]
         if not npz.is_file():
             raise DataError(f"{npz}: listed in {INDEX_NAME} but missing; re-run `demos import`")
-        with np.load(npz) as z:
-            arrays = {key: z[key] for key in ("time_s", "pos_w", "quat_wb", "action")}
+        try:
+            with np.load(npz, allow_pickle=False) as z:
+                arrays = {key: z[key] for key in ("time_s", "pos_w", "quat_wb", "action")}
+        except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as err:  # truncated, not ours
+            raise DataError(f"{npz}: not a flight of `demos import` ({type(err).__name__}); re-run `demos import`"
+                            ) from None
         count[duration] = count.get(duration, 0) + 1
         name = flight_name(duration, count[duration])
         flights.append(Flight(name=name, duration_s=float(duration), **arrays))

@@ -89,8 +89,9 @@ def load_schedule(path: Path) -> np.ndarray:
                                 "write a CSV with a header row 'action' or 'time,action'")
             col = header.index("action")
             values = np.array([float(r.split(",")[col]) for r in rows[1:]])
-    except (ValueError, IndexError, OSError) as exc:
-        raise DataError(f"schedule {path}: cannot parse ({exc}); one number per row in the 'action' column") from None
+    except (ValueError, IndexError, OSError, EOFError) as exc:
+        raise DataError(f"schedule {path}: cannot parse ({str(exc)[:80]}); one number per row in the 'action' "
+                        "column") from None
     return check_schedule(values, None, f"schedule {path}")
 
 

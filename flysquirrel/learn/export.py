@@ -251,14 +251,46 @@ class OnnxPolicy:
             raise DataError(f"{path}: unreadable as ONNX ({type(err).__name__}); point to an export of "
                             "`flysquirrel export --onnx`") from None
         if meta.get("kind") != ONNX_KIND:
-            raise DataError(f"{path}: not a flysquirrel controller export (kind {meta.get('kind')!r}, expected "
+            kind = str(meta.get("kind"))[:60]
+            raise DataError(f"{path}: not a flysquirrel controller export (kind {kind!r}, expected "
                             f"{ONNX_KIND!r}); export it with `flysquirrel export --onnx`")
-        self.path, self.mode = path, meta.get("mode")
-        duration = meta.get("duration_s", "None")
-        self.duration_s = None if duration == "None" else float(duration)
+        check_contract(self.session, path)
+        self.path, self.mode = path, str(meta.get("mode"))[:40]
+        try:
+            duration = meta.get("duration_s", "None")
+            self.duration_s = None if duration == "None" else float(duration)
+        except ValueError:
+            raise DataError(f"{path}: duration_s metadata {duration[:40]!r} is not a number; re-export it with "
+                            "`flysquirrel export --onnx`") from None
 
     def act(self, windows: Tensor) -> Tensor:
         """(N, 3, 12) raw states -> a_t (N,) float32, on the CPU."""
         obs = windows.reshape(-1, OBS_DIM).to("cpu", torch.float32).numpy()
         (action,) = self.session.run([OUTPUT_NAME], {INPUT_NAME: obs})
-        return torch.from_numpy(np.asarray(action)).reshape(-1)
+        action = np.asarray(action)
+        if action.size != obs.shape[0]:
+            raise DataError(f"{self.path}: the model gave {action.size} actions for {obs.shape[0]} observations "
+                            f"(output shape {action.shape[:4]}); export it with `flysquirrel export --onnx`")
+        return torch.from_numpy(action.astype(np.float32, copy=False)).reshape(-1)
+
+
+def check_contract(session, path: Path) -> None:
+    """The controller contract of an export: one float input `obs` (batch, 36) and one float output `action`
+    (batch,) or (batch, 1); a DataError naming what differs (dynamic batch sizes are names, not numbers)."""
+    fix = "export the controller with `flysquirrel export --onnx`"
+    ins, outs = session.get_inputs(), session.get_outputs()
+    if [i.name for i in ins] != [INPUT_NAME] or [o.name for o in outs] != [OUTPUT_NAME]:
+        names = ([i.name[:30] for i in ins[:4]], [o.name[:30] for o in outs[:4]])
+        raise DataError(f"{path}: inputs {names[0]} and outputs {names[1]}, the controller contract is "
+                        f"[{INPUT_NAME!r}] -> [{OUTPUT_NAME!r}]; {fix}")
+    in_shape, out_shape = list(ins[0].shape), list(outs[0].shape)
+    if len(in_shape) != 2 or in_shape[1] != OBS_DIM or isinstance(in_shape[0], int) and in_shape[0] != -1:
+        raise DataError(f"{path}: input {INPUT_NAME!r} has shape {str(in_shape)[:60]}, the contract is (batch, "
+                        f"{OBS_DIM}) with a dynamic batch; {fix}")
+    if not (len(out_shape) == 1 or len(out_shape) == 2 and out_shape[1] == 1) or isinstance(out_shape[0], int):
+        raise DataError(f"{path}: output {OUTPUT_NAME!r} has shape {str(out_shape)[:60]}, the contract is (batch,) "
+                        f"with a dynamic batch; {fix}")
+    for what, arg in (("input", ins[0]), ("output", outs[0])):
+        if arg.type != "tensor(float)":
+            raise DataError(f"{path}: {what} type {arg.type[:40]}, the contract is tensor(float); {fix}")
+
