@@ -40,12 +40,17 @@ def lock_path(out: Path) -> Path:
     return out.parent / f".{out.name}.lock"
 
 
-def _holder(lock: Path) -> str:
-    try:
-        h = json.loads(lock.with_name(lock.name + ".holder").read_text())
-        return f"pid {int(h['pid'])} on host {str(h['host'])[:64]} since {str(h['since_utc'])[:20]}"
-    except (OSError, ValueError, KeyError, TypeError):
-        return "another process"
+def _holder(lock: Path, wait_s: float = 2.0) -> str:
+    """Who holds `lock`, from the file the holder writes right after taking it (waited for up to wait_s)."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            h = json.loads(lock.with_name(lock.name + ".holder").read_text())
+            return f"pid {int(h['pid'])} on host {str(h['host'])[:64]} since {str(h['since_utc'])[:20]}"
+        except (OSError, ValueError, KeyError, TypeError):
+            if time.monotonic() > deadline:
+                return "another process"
+            time.sleep(0.02)
 
 
 @contextlib.contextmanager
