@@ -155,8 +155,9 @@ def run_generate(args: GenerateArgs) -> int:
     from flysquirrel.demos.generate import generate_demos
     from flysquirrel.runfolder import hold
 
+    augment = _augment_config(args)  # a bad value fails before the folder is touched
     with hold(args.out):  # one process per run folder; generate_demos decides refuse / force under it
-        summary = generate_demos(args.out, seed=args.seed, augment=_augment_config(args), durations_s=args.durations,
+        summary = generate_demos(args.out, seed=args.seed, augment=augment, durations_s=args.durations,
                                  flights_per_duration=args.flights_per_duration, crop_after_b=args.crop_after_b,
                                  force=args.force)
     print("pilot opening time relative to t_B (negative = before B; the paper's humans all opened before B):")

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from flysquirrel.commands import FlightFlags
 from flysquirrel.config import EnvConfig, FlightConfig, TrajectoryConfig
+from flysquirrel.errors import ConfigError
 from flysquirrel.io import write_json
 
 
@@ -45,6 +46,8 @@ def run(args: FlyArgs) -> int:
     from flysquirrel.rollout import METRIC_LABELS, fly_episode
 
     TrajectoryConfig(duration_s=args.duration)  # validates T > 0 before anything runs
+    if args.out.exists() and not args.out.is_dir():
+        raise ConfigError(f"--out {args.out} is a file; fly writes a folder (a JSON and a figure), pick another --out")
     factory, _ = parse_controller(args.wings)
     env = FlySquirrelVecEnv(
         EnvConfig(num_envs=args.num_envs, durations_s=(args.duration,), randomize_coefs=args.randomize),

@@ -64,7 +64,7 @@ def read_config_file(path: Path) -> dict:
                 data = loader.get_single_data()
             finally:
                 loader.dispose()
-    except (json.JSONDecodeError, yaml.YAMLError) as err:
+    except (ValueError, yaml.YAMLError) as err:  # JSONDecodeError, an integer of more than 4300 digits
         line = getattr(err, "lineno", None) or getattr(getattr(err, "problem_mark", None), "line", -1) + 1
         raise ConfigError(f"--config {path}: not valid {kind} (line {line}); fix the syntax") from None
     except RecursionError:
@@ -107,11 +107,11 @@ def replace_from_dict(base, data: dict, *, where: str, prefix: str = ""):
     hints = typing.get_type_hints(type(base))
     changes = {}
     for key, value in data.items():
-        name = f"{prefix}{short(key, 60) if not isinstance(key, str) or len(key) > 60 else key}"
+        name = prefix + (short(key, 60) if not isinstance(key, str) else key if len(key) <= 60 else key[:57] + "...")
         if key not in fields:
             close = difflib.get_close_matches(str(key)[:100], list(fields), n=1)
             hint = f" (did you mean {prefix}{close[0]}?)" if close else f"; known: {', '.join(fields)}"
-            raise ConfigError(f"{where}: unknown config key {short(name, 60)}{hint}")
+            raise ConfigError(f"{where}: unknown config key {name}{hint}")
         current = getattr(base, key)
         if dataclasses.is_dataclass(current):
             if not isinstance(value, dict):

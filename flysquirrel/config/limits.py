@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from pathlib import Path
 
 from flysquirrel.config.flight import FlightConfig
 from flysquirrel.config.ranges import short
@@ -107,10 +108,31 @@ def _found(args: object, name: str) -> list:
     return out
 
 
+def check_out(out: Path, *, flag: str = "--out") -> None:
+    """A ConfigError when `out` cannot be written: a folder above it is a file, or the nearest existing folder
+    above it is not writable (checked before the run, so that a long run does not end in a failed write)."""
+    out = Path(out)
+    for parent in out.absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ConfigError(f"{flag} {out}: {parent} is a file, not a folder; pick another {flag}")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise ConfigError(f"{flag} {out}: the folder {parent} is not writable; pick another {flag}")
+            return
+
+
 def check_command(args: object) -> None:
     """The checks of this module on a command's parsed arguments (a dataclass of flags and configs)."""
     if not dataclasses.is_dataclass(args):
         return
+    out = getattr(args, "out", None)
+    if isinstance(out, Path):
+        check_out(out)
+    for flag in ("durations", "crop_after_b"):
+        for d in getattr(args, flag, None) or ():
+            if isinstance(d, int | float) and not (0 < d <= 60):
+                raise ConfigError(f"--{flag.replace('_', '-')} {short(d)}: each must be a duration in (0, 60] s, "
+                                  "e.g. 2.0 2.3 2.6")
     for device in _found(args, "device"):
         if isinstance(device, str):
             check_device(device, where="--device" if device in _direct(args, "device") else "sim.device")
