@@ -419,8 +419,8 @@ NONFINITE_FEEDS = {
 
 def nonfinite_message(fs: FlightState, bad: Tensor) -> str:
     """One line: the first non-finite quantity of the first bad env, its step, the config fields that feed it."""
-    env = int(bad.nonzero()[0, 0])
-    step = int(fs.step[env])
+    ids = bad.nonzero().flatten().tolist()
+    env, step = ids[0], int(fs.step[ids[0]])
     quantity, feeds = "the observation", "the config (gains, sim.control_hz, sim.substeps)"
     for part, state in (("vehicle", fs.vehicle), ("ctrl", fs.ctrl)):
         for name, value in vars(state).items():
@@ -430,8 +430,9 @@ def nonfinite_message(fs: FlightState, bad: Tensor) -> str:
         else:
             continue
         break
-    return (f"the simulation diverged: {quantity} is not finite in env {env} (of {int(bad.sum())} bad) at control "
-            f"step {step}; check the config fields that feed it ({feeds})")
+    more = f" and {len(ids) - 20} more" if len(ids) > 20 else ""
+    return (f"the simulation diverged: {quantity} is not finite in env {env} at control step {step} (non-finite "
+            f"env ids {ids[:20]}{more}); check the config fields that feed it ({feeds})")
 
 
 def _maneuver_bounds(cfg: EnvConfig, state_dim: int) -> tuple[np.ndarray, np.ndarray]:

@@ -329,5 +329,6 @@ def test_nonfinite_state_names_the_quantity_env_and_step():
     env.reset()
     env.step(torch.zeros(3))
     env.fs.vehicle.thrust_n[2, 1] = float("nan")
-    with pytest.raises(SimulationError, match=r"vehicle\.\w+ is not finite in env 2 \(of 1 bad\) at control step 2"):
+    expected = r"vehicle\.\w+ is not finite in env 2 at control step 2 \(non-finite env ids \[2\]\)"
+    with pytest.raises(SimulationError, match=expected):
         env.step(torch.zeros(3))
