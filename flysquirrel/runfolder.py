@@ -26,7 +26,7 @@ from pathlib import Path
 
 import filelock
 
-from flysquirrel.errors import ConfigError, UserError
+from flysquirrel.errors import ConfigError, DataError, UserError
 from flysquirrel.io import write_text
 
 
@@ -98,7 +98,7 @@ def prepare(out: Path, *, resume: bool = False, force: bool = False, holds: Sequ
         mode = "resume"
     elif existing and not force:
         hint = ", --resume to continue it," if resumable else ""
-        raise UserError(f"run folder {out} already exists and is not empty; pass --force to replace it{hint} or "
+        raise DataError(f"run folder {out} already exists and is not empty; pass --force to replace it{hint} or "
                         f"pick another --out ({existing[0][:80]} is there)")
     elif existing:
         mode = "replace"

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from flysquirrel.cli import main
-from flysquirrel.errors import ConfigError, UserError
+from flysquirrel.errors import ConfigError, DataError, UserError
 from flysquirrel.runfolder import RunFolderBusy, hold, lock_path, prepare, run_folder
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,7 +25,7 @@ def test_prepare_new_resume_replace_and_refuse(tmp_path):
     (out / "a.txt").write_text("old")
     (out / "tb").mkdir()
     (out / "mine.txt").write_text("not the stage's")
-    with pytest.raises(UserError, match=r"already exists and is not empty; pass --force to replace it, --resume"):
+    with pytest.raises(DataError, match=r"already exists and is not empty; pass --force to replace it, --resume"):
         prepare(out, holds=("a.txt", "tb"))
     with pytest.raises(UserError, match=r"is not empty; pass --force to replace it or pick another --out"):
         prepare(out, holds=("a.txt",), resumable=False)
