@@ -122,7 +122,9 @@ def usage(prefix: tuple[str, ...] = ()) -> str:
     lines += [f"  {head:<{width}}  {text}" for head, text in rows]
     if not prefix:
         lines += ["", "Flying-squirrel drone with foldable wings (Kang, Lee, Han, IROS 2023), in simulation.",
-                  f"{PROG} {version()}"]
+                  f"{PROG} {version()}",
+                  "Errors are one line (exit 2: bad input, 3: a diverged simulation); --debug or FLYSQUIRREL_DEBUG=1 "
+                  "shows the traceback."]
     return "\n".join(lines)
 
 

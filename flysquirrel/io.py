@@ -195,7 +195,8 @@ def write_json(path: Path, data: object) -> None:
 
 
 def refuse_existing(path: Path, *, force: bool, what: str = "output") -> None:
-    """Raise a UserError if `path` exists (a non-empty folder or a file) and force is not set."""
+    """Raise a UserError if `path` exists (a non-empty folder or a file) and force is not set: the guard of a
+    single output file (`experiment --out x.json`); a stage's run folder goes through `runfolder.run_folder`."""
     path = Path(path)
     if force or not path.exists():
         return

@@ -36,8 +36,8 @@ class RunFolderBusy(UserError):
 
 def lock_path(out: Path) -> Path:
     """The lock file of run folder `out`: `.<name>.lock` beside it."""
-    out = Path(out).absolute()
-    return out.parent / f".{out.name}.lock"
+    out = Path(out).resolve()  # one lock whichever symlink or relative path names the folder
+    return out.parent / f".{out.name or 'root'}.lock"
 
 
 def _holder(lock: Path, wait_s: float = 2.0) -> str:
