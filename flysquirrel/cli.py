@@ -17,7 +17,9 @@ import difflib
 import io
 import os
 import re
+import shutil
 import sys
+import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
@@ -194,18 +196,33 @@ def _defaults(cmd: Command, argv: list[str]):
 def _parse(cmd: Command, argv: list[str]):
     """tyro's parse of the command's flags; its error box is turned into one line (UserError)."""
     default = _defaults(cmd, argv)
-    captured, columns = io.StringIO(), os.environ.get("COLUMNS")
-    os.environ["COLUMNS"] = "1000"  # one message per box line: tyro wraps at the terminal width
+    captured, helptext, columns = io.StringIO(), io.StringIO(), os.environ.get("COLUMNS")
+    wants_help = _wants_help(argv)  # help at the terminal's width; an error box as one message per line
+    if not wants_help:
+        os.environ["COLUMNS"] = "1000"  # tyro wraps at the terminal width
     try:
-        with contextlib.redirect_stderr(captured):
+        with contextlib.redirect_stderr(captured), contextlib.redirect_stdout(helptext if wants_help else sys.stdout):
             return tyro.cli(cmd.args, args=argv, prog=f"{PROG} {cmd.name}", default=default,
                             description=cmd.args.__doc__)
     except SystemExit as exc:
         if exc.code in (0, None):
+            print(_fit(helptext.getvalue(), shutil.get_terminal_size().columns), end="")
             raise
         raise UserError(_one_line(captured.getvalue(), cmd)) from None
     finally:
         os.environ.pop("COLUMNS") if columns is None else os.environ.__setitem__("COLUMNS", columns)
+
+
+def _fit(text: str, width: int) -> str:
+    """tyro's --help with the lines longer than the terminal wrapped (it wraps its boxes, not the description)."""
+    return "".join(part + "\n" for line in text.splitlines()
+                   for part in (textwrap.wrap(line, width) if len(line) > width else [line]))
+
+
+def _wants_help(argv: list[str]) -> bool:
+    """Whether the flags ask for help (tyro prints it and exits 0): `-h` / `--help` before any `--`."""
+    flags = argv[: argv.index("--")] if "--" in argv else argv
+    return "-h" in flags or "--help" in flags
 
 
 def _one_line(box: str, cmd: Command) -> str:
