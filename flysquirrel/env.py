@@ -266,7 +266,7 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
                        "decreased_velocity": self.speed_at_b - speed}
             info.update({
                 "final_obs": obs, "_final_obs": done,
-                "final_info": {"episode": episode, "_episode": done, "flight_state": self.fs}, "_final_info": done,
+                "final_info": {"flysquirrel": episode, "_flysquirrel": done, "flight_state": self.fs}, "_final_info": done,
             })
             if self.maneuvers is not None:
                 info["final_info"]["maneuver"] = self.maneuver  # the finished episodes' draws (reset replaces it)
@@ -459,7 +459,7 @@ class FlySquirrelEnv(gym.Env):
         out_info = {"reward_terms": {k: float(v[0]) for k, v in info["reward_terms"].items()}}
         if "final_obs" in info:
             obs = info["final_obs"]  # the single-env API returns the terminal observation itself
-            out_info["episode"] = {k: float(v[0]) for k, v in info["final_info"]["episode"].items()}
+            out_info["flysquirrel"] = {k: float(v[0]) for k, v in info["final_info"]["flysquirrel"].items()}
         return (
             obs[0].cpu().numpy().astype(np.float32),
             float(reward[0]),

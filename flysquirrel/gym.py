@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import os
 from collections.abc import Sequence
 
 import numpy as np
@@ -44,6 +45,21 @@ from flysquirrel.errors import ConfigError
 from flysquirrel.plots.animation import CLOSE_UP_M, DRONE_FRACTION, _arms_b, _body_to_world, _membrane_b, _project
 from flysquirrel.sim.flight import FlightModel, FlightState, reference_at
 from flysquirrel.sim.wing import polygon_area_centroid
+
+INFO_KEY = "flysquirrel"
+"""Where the paper's metrics of a finished episode are (v_B, v_E, decreased_velocity, m/s): `info[INFO_KEY]` of the
+one-drone env's last step, `info["final_info"][INFO_KEY]` (mask `"_" + INFO_KEY`) of the vector env's. Not
+`info["episode"]`: gymnasium's RecordEpisodeStatistics and stable-baselines3's Monitor own that key."""
+
+
+def _one_thread_after_fork() -> None:
+    """A forked process (AsyncVectorEnv's workers under the default start method) flies with one torch thread:
+    the OpenMP pool the parent started does not survive the fork, and the first op of a torch with more threads
+    waits on it forever. One drone per worker gains nothing from more threads anyway."""
+    torch.set_num_threads(1)
+
+
+os.register_at_fork(after_in_child=_one_thread_after_fork)
 
 RENDER_MODES = ("rgb_array",)
 FRAME_WIDTH, FRAME_HEIGHT = 480, 288

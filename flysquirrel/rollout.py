@@ -227,10 +227,10 @@ def fly_episode(
         fs = env.fs
         if "final_info" in info:
             final = info["final_info"]
-            first = final["_episode"] & ~done
+            first = final["_flysquirrel"] & ~done
             for key in episode:
-                episode[key] = torch.where(first, final["episode"][key], episode[key])
-            done = done | final["_episode"]
+                episode[key] = torch.where(first, final["flysquirrel"][key], episode[key])
+            done = done | final["_flysquirrel"]
             fs = final["flight_state"]  # the state before the autoreset
         if record:
             frames.append(_frame(env, fs))

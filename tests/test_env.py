@@ -64,8 +64,8 @@ def test_dense_reward_telescopes_to_paper_terms():
             for key in acc:
                 acc[key] += info["reward_terms"][key].numpy()
         assert bool(term.all()) and not bool(trunc.any())
-        ep = info["final_info"]["episode"]
-        assert info["final_info"]["_episode"].all() and info["_final_info"].all()
+        ep = info["final_info"]["flysquirrel"]
+        assert info["final_info"]["_flysquirrel"].all() and info["_final_info"].all()
         np.testing.assert_allclose(acc["speed_at_b"], 5.0 * ep["v_B"].numpy(), rtol=1e-4, atol=1e-4)
         np.testing.assert_allclose(
             acc["speed_decrease"], 10.0 * ep["decreased_velocity"].numpy(), rtol=1e-4, atol=1e-4

@@ -91,9 +91,9 @@ class WingTaskEnv(VecEnv):
             self._prev_mean_wing = torch.where(done, torch.zeros_like(mean_wing), mean_wing)
         extras: dict = {"time_outs": trunc}
         if "final_info" in info:
-            ended = info["final_info"]["_episode"]
+            ended = info["final_info"]["_flysquirrel"]
             for k in ("v_B", "v_E", "decreased_velocity"):
-                self.finished[k].append(info["final_info"]["episode"][k][ended])
+                self.finished[k].append(info["final_info"]["flysquirrel"][k][ended])
             self.finished["return"].append(self._return[ended])
             self.finished["mean_action_accel"].append((self._accel_sum / step_at_b.to(self._accel_sum.dtype))[ended])
             self._clear_episode(ended)

@@ -149,7 +149,7 @@ def test_dense_rewards_equal_the_envs():
         _, reward, _, _, info = env.step(torch.tensor([a]))
         # at the last step the env has reset; its final speed is v_E (the episode metrics)
         done = "final_info" in info
-        speeds.append(float(info["final_info"]["episode"]["v_E"][0] if done else env.fs.vehicle.vel_w[0, 0]))
+        speeds.append(float(info["final_info"]["flysquirrel"]["v_E"][0] if done else env.fs.vehicle.vel_w[0, 0]))
         rewards.append(float(reward[0]))
     assert done and len(speeds) == n + 1
     prev = np.concatenate(([0.0], wings[:-1]))  # the env's a_{-1} = 0

@@ -97,7 +97,7 @@ def test_episodes_redraw_their_maneuver_and_report_the_finished_one():
     for _ in range(int(env.end_step.max())):
         _, _, term, _, info = env.step(torch.zeros(4))
         if "final_info" in info and ended is None:
-            ended, done = info["final_info"]["maneuver"], info["final_info"]["_episode"]
+            ended, done = info["final_info"]["maneuver"], info["final_info"]["_flysquirrel"]
     assert torch.equal(ended.ref_idx[done], first.ref_idx[done])
     changed = env.maneuver.ref_idx != first.ref_idx
     assert changed.any()  # 4 new draws over 21 references

@@ -1,0 +1,87 @@
+"""The gymnasium env under the tools researchers run: episode statistics wrappers (gymnasium's, SB3's Monitor),
+async vector envs with the default start method, gymnasium's vector wrappers."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import flysquirrel  # noqa: F401  (registers FlySquirrel-v0)
+from flysquirrel.gym import INFO_KEY
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+METRICS = ("v_B", "v_E", "decreased_velocity")
+
+
+def _fly_to_the_end(env) -> dict:
+    """The info of the last step of one folded-wing episode."""
+    env.reset(seed=0)
+    for _ in range(10_000):
+        _, _, terminated, truncated, info = env.step(np.zeros(1, np.float32))
+        if terminated or truncated:
+            return info
+    raise AssertionError("the episode never ended")
+
+
+def test_record_episode_statistics_keeps_the_paper_metrics():
+    env = gym.wrappers.RecordEpisodeStatistics(gym.make("FlySquirrel-v0", durations_s=(2.0,)))
+    info = _fly_to_the_end(env)
+    metrics = info[INFO_KEY]
+    assert metrics["v_B"] > 1.0 and metrics["decreased_velocity"] == pytest.approx(metrics["v_B"] - metrics["v_E"])
+    steps = env.unwrapped.vec.model.num_steps[0].item()
+    assert info["episode"]["l"] == steps and np.isfinite(info["episode"]["r"])  # the wrapper's own key
+
+
+def test_sb3_monitor_keeps_the_paper_metrics():
+    monitor = pytest.importorskip("stable_baselines3.common.monitor")
+    env = monitor.Monitor(gym.make("FlySquirrel-v0", durations_s=(2.0,)))
+    info = _fly_to_the_end(env)
+    assert set(METRICS) <= set(info[INFO_KEY]) and "r" in info["episode"]
+
+
+ASYNC_SCRIPT = """
+import gymnasium as gym, numpy as np, flysquirrel
+from gymnasium.wrappers.vector import NormalizeObservation, RecordEpisodeStatistics
+env = gym.make_vec("FlySquirrel-v0", num_envs=2, vectorization_mode="async", durations_s=(2.0,))
+env = NormalizeObservation(RecordEpisodeStatistics(env))
+obs, _ = env.reset(seed=0)
+for step in range(10_000):
+    obs, reward, terminated, truncated, info = env.step(np.zeros((2, 1), np.float32))
+    if "episode" in info:
+        break
+print(step + 1, obs.shape, info["episode"]["l"].tolist(), info["_flysquirrel"].tolist(),
+      info["flysquirrel"]["v_B"].round(3).tolist())
+env.close()
+"""
+
+
+def test_async_vector_env_with_the_default_start_method_from_a_plain_script():
+    # a plain script (no __main__ guard), fork (Linux's default), torch's default thread count: it used to hang
+    env = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"} | {"PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-c", ASYNC_SCRIPT], capture_output=True, text=True, env=env, timeout=60)
+    assert done.returncode == 0, done.stderr
+    words = done.stdout.replace("[", " ").replace("]", " ").replace(",", " ").replace("(", " ").replace(")", " ").split()
+    n = int(words[0])
+    assert words[1:3] == ["2", "36"] and words[3:5] == [str(n), str(n)] and words[5:7] == ["True", "True"]
+    assert all(float(v) > 1.0 for v in words[7:9])  # both drones' v_B, folded: a forward flight
+
+
+def test_sync_vector_env_passes_the_vector_wrappers():
+    from gymnasium.wrappers.vector import NormalizeObservation, RecordEpisodeStatistics
+
+    env = NormalizeObservation(RecordEpisodeStatistics(
+        gym.make_vec("FlySquirrel-v0", num_envs=2, vectorization_mode="sync", durations_s=(2.0,))))
+    obs, _ = env.reset(seed=0)
+    for _ in range(10_000):
+        obs, _, _, _, info = env.step(np.zeros((2, 1), np.float32))
+        if "episode" in info:
+            break
+    assert info["_episode"].all() and info["_flysquirrel"].all() and (info[INFO_KEY]["v_B"] > 1.0).all()
+    assert np.abs(obs).max() < 20.0  # normalized (raw velocities are m/s, the running mean is removed)
