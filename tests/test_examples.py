@@ -84,3 +84,18 @@ def test_train_new_duration(tmp_path, capsys):
     assert set(out["evaluation"]["closed_loop"]) == {"nominal", "residual", "base"}
     assert (tmp_path / "residual" / "policy.pt").is_file() and (tmp_path / "base" / "model.pt").is_file()
     assert "T = 1.5 s" in capsys.readouterr().out
+
+
+def test_sb3_ppo(capsys):
+    pytest.importorskip("stable_baselines3")
+    # 4 drones x 512 steps: every drone finishes its 480-step episode (T = 1.5 s and the 0.5 s rest at 240 Hz)
+    out = _example("sb3_ppo")(["--num-envs", "4", "--timesteps", "2048", "--n-steps", "64", "--duration", "1.5",
+                               "--episodes", "2", "--oracle-episodes", "1"])
+    assert out["timesteps"] == 2048
+    evaluation = out["evaluation"]
+    assert set(evaluation["closed_loop"]) == {"nominal", "sb3-ppo"} and set(evaluation["open_loop"]) == {"oracle"}
+    # the oracle's schedule is the best of its family on its draws: better than never opening (the folded drone)
+    assert evaluation["open_loop"]["oracle"]["episode_return"]["mean"] > \
+        evaluation["closed_loop"]["nominal"]["episode_return"]["mean"]
+    text = capsys.readouterr().out
+    assert "v_B - v_E" in text and "over the last 4 episodes" in text and "oracle" in text
