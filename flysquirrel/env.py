@@ -266,7 +266,8 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
                        "decreased_velocity": self.speed_at_b - speed}
             info.update({
                 "final_obs": obs, "_final_obs": done,
-                "final_info": {"flysquirrel": episode, "_flysquirrel": done, "flight_state": self.fs}, "_final_info": done,
+                "final_info": {"flysquirrel": episode, "_flysquirrel": done, "flight_state": self.fs},
+                "_final_info": done,
             })
             if self.maneuvers is not None:
                 info["final_info"]["maneuver"] = self.maneuver  # the finished episodes' draws (reset replaces it)

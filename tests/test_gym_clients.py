@@ -3,6 +3,7 @@ async vector envs with the default start method, gymnasium's vector wrappers."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -47,7 +48,7 @@ def test_sb3_monitor_keeps_the_paper_metrics():
 
 
 ASYNC_SCRIPT = """
-import gymnasium as gym, numpy as np, flysquirrel
+import json, gymnasium as gym, numpy as np, flysquirrel
 from gymnasium.wrappers.vector import NormalizeObservation, RecordEpisodeStatistics
 env = gym.make_vec("FlySquirrel-v0", num_envs=2, vectorization_mode="async", durations_s=(2.0,))
 env = NormalizeObservation(RecordEpisodeStatistics(env))
@@ -56,8 +57,8 @@ for step in range(10_000):
     obs, reward, terminated, truncated, info = env.step(np.zeros((2, 1), np.float32))
     if "episode" in info:
         break
-print(step + 1, obs.shape, info["episode"]["l"].tolist(), info["_flysquirrel"].tolist(),
-      info["flysquirrel"]["v_B"].round(3).tolist())
+print(json.dumps({"steps": step + 1, "shape": obs.shape, "lengths": info["episode"]["l"].tolist(),
+                  "ended": info["_flysquirrel"].tolist(), "v_B": info["flysquirrel"]["v_B"].tolist()}))
 env.close()
 """
 
@@ -67,10 +68,9 @@ def test_async_vector_env_with_the_default_start_method_from_a_plain_script():
     env = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"} | {"PYTHONPATH": str(ROOT)}
     done = subprocess.run([sys.executable, "-c", ASYNC_SCRIPT], capture_output=True, text=True, env=env, timeout=60)
     assert done.returncode == 0, done.stderr
-    words = done.stdout.replace("[", " ").replace("]", " ").replace(",", " ").replace("(", " ").replace(")", " ").split()
-    n = int(words[0])
-    assert words[1:3] == ["2", "36"] and words[3:5] == [str(n), str(n)] and words[5:7] == ["True", "True"]
-    assert all(float(v) > 1.0 for v in words[7:9])  # both drones' v_B, folded: a forward flight
+    out = json.loads(done.stdout)
+    assert out["shape"] == [2, 36] and out["lengths"] == [out["steps"]] * 2 and out["ended"] == [True, True]
+    assert min(out["v_B"]) > 1.0  # both drones' v_B, wings folded: a forward flight
 
 
 def test_sync_vector_env_passes_the_vector_wrappers():
