@@ -90,9 +90,10 @@ COMMANDS = (
     Command(("bench", "train"), bench.BenchTrainArgs, bench.run_train),
     Command(("bench", "pretrain"), bench.BenchPretrainArgs, bench.run_pretrain),
     Command(("bench", "policy"), bench.BenchPolicyArgs, bench.run_policy),
+    Command(("bench", "gym"), bench.BenchGymArgs, bench.run_gym),
 )
 GROUPS = {"demos": "The demonstration dataset: generate, import, augment, show, export.",
-          "bench": "Benchmarks: sim, accuracy, compare, train, pretrain, policy."}
+          "bench": "Benchmarks: sim, accuracy, compare, train, pretrain, policy, gym."}
 
 
 def version() -> str:

@@ -4,4 +4,5 @@
     train.py     one PPO iteration, residual vs naive, and where its time goes
     pretrain.py  pretraining throughput, `act` latency, the default preset's time to its validation target
     policy.py    the deployed controller's latency at batch 1, torch and onnxruntime
+    clients.py   env-steps/s of the one-drone gymnasium env, the torch env and the SB3 VecEnv (`bench gym`)
 """

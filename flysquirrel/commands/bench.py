@@ -1,4 +1,4 @@
-"""`flysquirrel bench sim | accuracy | compare | train | pretrain | policy`: speed and accuracy, measured, never
+"""`flysquirrel bench sim | accuracy | compare | train | pretrain | policy | gym`: speed and accuracy, measured, never
 asserted.
 
 Speeds are only comparable as ratios within one run: the machine is shared (README, Speed).
@@ -243,4 +243,33 @@ def run_policy(args: BenchPolicyArgs) -> int:
     table.caption = (f"cpu: process CPU time per call; ok: p99 <= {TARGET_US:.0f} us; ort = onnxruntime, "
                      "max |ort - torch|: " + ", ".join(errs))
     Console().print(table)
+    return 0
+
+
+@dataclass(frozen=True)
+class BenchGymArgs:
+    """Env-steps/s of the one-drone gymnasium env and, at N drones, of the torch env and the SB3 VecEnv."""
+
+    num_envs: int = 1024
+    """Drones N of the batched rows (torch and the stable-baselines3 adapter, numpy in and out)."""
+    seconds: float = 3.0
+    """Measuring time per row, s (after 20 untimed steps)."""
+    threads: int = 1
+    """torch intra-op threads."""
+    json: bool = False
+    """Print {"results": [...]} as JSON."""
+
+
+def run_gym(args: BenchGymArgs) -> int:
+    from flysquirrel.bench.clients import bench_clients
+
+    if args.num_envs < 1 or args.seconds <= 0 or args.threads < 1:
+        raise ConfigError("--num-envs and --threads must be >= 1 and --seconds > 0")
+    rows = bench_clients(num_envs=args.num_envs, seconds=args.seconds, threads=args.threads)
+    if args.json:
+        print(json.dumps({"results": rows}, indent=2))
+        return 0
+    for r in rows:
+        print(f"{r['client']:9s} N={r['num_envs']:5d}: {r['env_steps_per_s']:>12,.0f} env-steps/s, "
+              f"{r['cpu_us_per_env_step']:9.2f} us CPU per env-step")
     return 0
