@@ -78,7 +78,17 @@ def env_config(cfg: EnvConfig, fields: dict) -> EnvConfig:
             hint = f"did you mean {close[0]!r}? " if close else ""
             raise ConfigError(f"unknown FlySquirrel-v0 argument {key!r}; {hint}pass cfg, flight, seed, render_mode "
                               f"or an EnvConfig field ({', '.join(names)})")
-    return dataclasses.replace(cfg, **fields)
+    return dataclasses.replace(cfg, **{key: _as_field(getattr(cfg, key), value) for key, value in fields.items()})
+
+
+def _as_field(default, value):
+    """A JSON value (an env spec's kwargs, e.g. Minari's recover_environment) as the field's type: a dict as the
+    field's dataclass (`reward={"form": "sparse"}`), a list as a tuple (`durations_s=[2.3]`)."""
+    if dataclasses.is_dataclass(default) and isinstance(value, dict):
+        return type(default)(**value)
+    if isinstance(default, tuple) and isinstance(value, list):
+        return tuple(value)
+    return value
 
 
 def _check_render_mode(render_mode: str | None) -> None:

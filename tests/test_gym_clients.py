@@ -85,3 +85,11 @@ def test_sync_vector_env_passes_the_vector_wrappers():
             break
     assert info["_episode"].all() and info["_flysquirrel"].all() and (info[INFO_KEY]["v_B"] > 1.0).all()
     assert np.abs(obs).max() < 20.0  # normalized (raw velocities are m/s, the running mean is removed)
+
+
+def test_json_kwargs_are_the_config_types():
+    # an env spec's kwargs come back from JSON (Minari's recover_environment): lists and dicts
+    env = gym.make("FlySquirrel-v0", durations_s=[2.0], reward={"form": "sparse", "action_rate": 0.1}).unwrapped
+    cfg = env.vec.cfg
+    assert cfg.durations_s == (2.0,) and cfg.reward.form == "sparse" and cfg.reward.action_rate == 0.1
+    assert cfg.reward.speed_at_b == 5.0  # the other weights keep their defaults

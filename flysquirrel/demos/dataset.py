@@ -60,7 +60,7 @@ OLD_SCHEMAS = ("flysquirrel.demos/1",)
 FPS = paper.CONTROL_HZ
 """Sample rate of demonstrations and policy, Hz (paper: motion capture and control at 240 Hz)."""
 ENV_NAME = "FlySquirrel-v0"
-"""The task's name in env_args (`flysquirrel.env.FlySquirrelEnv`; not registered with gymnasium)."""
+"""The task's name in env_args: the gymnasium id `import flysquirrel` registers (`flysquirrel.gym.SideViewEnv`)."""
 ROBOMIMIC_GYM_TYPE = 2
 """robomimic's EnvType.GYM_TYPE (robomimic/envs/env_base.py): a gym-API env."""
 OBS_GROUPS = (("vel_b", 3), ("ang_vel_b", 3), ("gravity_b", 3), ("pitch_ref", 1), ("force_ref", 1),

@@ -12,10 +12,11 @@ These are recordings, not rollouts of the env, so the episodes are built from th
     truncations   (K-1,)           True at the last step otherwise (a take cut short)
     infos         timestamp_s (K,) s since the reference start
 
-The spaces are `FlySquirrelEnv`'s (obs Box (36,), action Box(0, 1, (1,))). The env is not registered with
-gymnasium, so the dataset has no env_spec and `recover_environment` is not available: build it with
-`FlySquirrelEnv(EnvConfig(num_envs=1, **env_kwargs))` from the metadata's `flysquirrel.env_args` (the
-file's env_args; reward as RewardConfig).
+The spaces are `FlySquirrelEnv`'s (obs Box (36,), action Box(0, 1, (1,))). The env spec is gymnasium's
+`FlySquirrel-v0` (registered by `import flysquirrel`) with the file's env_kwargs (durations_s, history, reward),
+so `minari.load_dataset(ID).recover_environment()` makes the env the recordings were scored in: one drone,
+numpy, the k_L, k_D randomization of EnvConfig's default on. The metadata's `flysquirrel.env_args` keeps the
+file's env_args as they are.
 Each episode's metadata holds its flight, copy, duration_s, demo key and split (the file's /mask).
 
 Minari writes into its data root ($MINARI_DATASETS_PATH, else ~/.minari/datasets). The dataset is built in a
@@ -25,6 +26,7 @@ hidden staging folder in that root and renamed into place when complete, so a fa
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import shutil
 import tempfile
@@ -43,7 +45,7 @@ from flysquirrel.io import disk_full_error, file_sha256, is_disk_full
 INSTALL = "pip install -e '.[minari]'"
 ID_FORM = "[namespace/]name-v<version>, e.g. flysquirrel/pilots-v0"
 # minari's advice on metadata this export has no value for (recordings: no code permalink, no eval env spec)
-_QUIET = r"`(code_permalink|author_email|eval_env)` is set to None|env_spec is None"
+_QUIET = r"`(code_permalink|author_email|eval_env)` is set to None"
 
 
 def _minari():
@@ -80,6 +82,15 @@ def episode_arrays(state: np.ndarray, action: np.ndarray, reward: np.ndarray, *,
         "terminations": last & reaches_end,
         "truncations": last & (not reaches_end),
     }
+
+
+def env_spec(env_kwargs: dict):
+    """gymnasium's FlySquirrel-v0 spec with the file's env_kwargs (JSON: lists and dicts, as `gym.make` takes them)."""
+    import gymnasium
+
+    from flysquirrel import ENV_ID  # importing the package registers it
+
+    return dataclasses.replace(gymnasium.spec(ENV_ID), kwargs=dict(env_kwargs))
 
 
 def export_minari(data: Path, dataset_id: str, *, root: Path | None = None, force: bool = False) -> dict:
@@ -122,7 +133,8 @@ def export_minari(data: Path, dataset_id: str, *, root: Path | None = None, forc
         with _data_root(stage), warnings.catch_warnings():
             warnings.filterwarnings("ignore", message=_QUIET, category=UserWarning)
             dataset = minari.create_dataset_from_buffers(
-                dataset_id, buffers, observation_space=env.observation_space, action_space=env.action_space,
+                dataset_id, buffers, env=env_spec(env_args["env_kwargs"]),
+                observation_space=env.observation_space, action_space=env.action_space,
                 algorithm_name="recorded pilots + noisy copies (flysquirrel demos augment)", author="flysquirrel",
                 description=(f"Flying-squirrel drone demonstrations from {data.name} ({SCHEMA}), {len(demos)} "
                              "episodes: observation (s_{t-2}, s_{t-1}, s_t) of the 12-dim state (Kang, Lee, Han, "

@@ -74,6 +74,14 @@ def test_export_loads_back_with_minari(demo_file, tmp_path, monkeypatch):
         ("T1.0_f1", 0, "demo_0"), ("T1.0_f1", 1, "demo_1"), ("T1.0_f2", 0, "demo_2")]
     # the file's masks: one of the two flights held out, with all its copies
     assert meta[0]["split"] == meta[1]["split"] != meta[2]["split"] and {m["split"] for m in meta} == {"train", "valid"}
+    # the env spec: FlySquirrel-v0 with the file's env_kwargs; the recovered env flies the recordings' duration
+    recovered = ds.recover_environment()
+    assert type(recovered.unwrapped).__name__ == "SideViewEnv" and recovered.unwrapped.vec.cfg.durations_s == (1.0,)
+    assert recovered.observation_space == ds.observation_space and recovered.action_space == ds.action_space
+    obs, _ = recovered.reset(seed=0)
+    obs, reward, terminated, truncated, _ = recovered.step(ds[0].actions[0])
+    assert obs.shape == (36,) and np.isfinite(reward) and not (terminated or truncated)
+    assert int(recovered.unwrapped.vec.model.num_steps[0]) == END_STEP  # the episode the recordings end with
     info = ds.storage.metadata["flysquirrel"]
     assert info["schema"] == "flysquirrel.demos/2" and info["env_args"]["env_kwargs"]["durations_s"] == [1.0]
 
