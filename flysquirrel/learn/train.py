@@ -231,8 +231,7 @@ def train(
             )
             bar.update(1)
             if log is not None and (done_it % max(1, cfg.iterations // 10) == 0 or done_it == cfg.iterations):
-                log(f"iteration {done_it}/{cfg.iterations}: return {row['return']:.3f}, v_B {row['v_B']:.3f}, "
-                    f"v_B - v_E {row['decreased_velocity']:.3f} m/s, {time.perf_counter() - t_start:.0f} s")
+                log(progress_line(done_it, cfg.iterations, row, time.perf_counter() - t_start))
             if done_it % cfg.save_interval == 0 or done_it == cfg.iterations:
                 state = {
                     "kind": CHECKPOINT_KIND,
@@ -413,6 +412,19 @@ def _iteration_row(it: int, env, alg, losses: dict, *, collect_s: float, update_
     row["collect_s"], row["update_s"] = collect_s, update_s
     row["env_s"], row["base_s"] = env.env_time_s, env.base_time_s
     return row
+
+
+def progress_line(done_it: int, iterations: int, row: dict, elapsed_s: float) -> str:
+    """The log line of an iteration: the last finished episodes' metrics, or, before any episode has finished (a
+    smoke run's rollouts are shorter than an episode), the reward per step of the iteration's rollout."""
+    head = f"iteration {done_it}/{iterations}: "
+    if math.isfinite(row.get("return", math.nan)):
+        body = (f"return {row['return']:.3f}, v_B {row['v_B']:.3f}, v_B - v_E {row['decreased_velocity']:.3f} m/s")
+    else:
+        terms = {k.removeprefix("reward_"): v for k, v in row.items() if k.startswith("reward_")}
+        body = (f"no episode finished yet; reward per step {sum(terms.values()):.4f} ("
+                + ", ".join(f"{k} {v:.4f}" for k, v in terms.items()) + ")")
+    return f"{head}{body}, {elapsed_s:.0f} s"
 
 
 def _tb_name(key: str) -> str:
