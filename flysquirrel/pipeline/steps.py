@@ -48,7 +48,7 @@ from flysquirrel.learn.train import VALIDATION_SEED_OFFSET, checkpoint_resumable
 from flysquirrel.learn.vae import load_base_policy
 from flysquirrel.plots.actions import plot_wing_actions
 from flysquirrel.plots.animation import render_flight_gif
-from flysquirrel.plots.curves import plot_learning_curves, plot_validation_curves
+from flysquirrel.plots.curves import CSV_KEYS, plot_learning_curves, plot_validation_curves
 from flysquirrel.plots.decel import plot_deceleration
 from flysquirrel.plots.flight import plot_flight
 from flysquirrel.rollout import FlightLog, pooled_stats
@@ -292,7 +292,7 @@ def figures_stage(spec: RunSpec, log: Log) -> list[Path]:
                                          times[t], fig / "flight-T2.3.gif"))
     out.append(plot_wing_actions(curves, {t: tm.t_b for t, tm in times.items()}, fig / "fig7.png",
                                  title="Wing action a_t (nominal drone, closed loop)"))
-    learning = {f"{m} T={tkey(d)}": read_metrics(policy_path(run, m, d, 0).parent / "metrics.csv")
+    learning = {f"{m} T={tkey(d)}": read_metrics(policy_path(run, m, d, 0).parent / "metrics.csv", keys=CSV_KEYS)
                 for m in MODES for d in paper.DURATIONS_S}
     out.append(plot_learning_curves(learning, fig / "learning-curves.png"))
     validation, lines = {}, {}

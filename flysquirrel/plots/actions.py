@@ -68,5 +68,5 @@ def plot_wing_actions(
     fig.legend([handles[k] for k in order], order, loc="outside lower center", ncol=min(4, len(order)), fontsize=8)
     fig.suptitle(title or "wing action (0 folded, 1 open); acceleration shaded, state B dashed", fontsize=10)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
+        fig.savefig(tmp, dpi=120, format="png", bbox_inches="tight")  # every title and legend whole
     return Path(path)

@@ -31,7 +31,7 @@ DISPLAY_SCALE = {"vehicle.motor_tau_s": 1e3, "vehicle.body_drag_cda_m2": 1e4, "v
 
 def _save(fig: Figure, path: Path, dpi: int = 110) -> Path:
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=dpi, format="png")
+        fig.savefig(tmp, dpi=dpi, format="png", bbox_inches="tight")  # every title and legend whole
     return Path(path)
 
 

@@ -17,10 +17,27 @@ from flysquirrel.io import atomic_path
 
 KNOWN_METRICS = {
     "reward": "mean episode reward",
+    "reward_per_step": "reward per step",
     "decreased_velocity": "v_B - v_E [m/s]",
     "v_B": "v_B [m/s]",
 }
 """Panel order and y labels; other metric keys follow in the order the runs give them."""
+CSV_KEYS = ("iteration", "return", "decreased_velocity", "v_B", "mean_action_accel", "reward_speed_at_b",
+            "reward_speed_decrease", "reward_action_rate")
+"""The columns of a training run's metrics.csv the report's learning curves read (`learn.train.read_metrics`)."""
+TERM_PREFIX = "reward_"
+"""metrics.csv's per-term rollout means (reward per step): drawn as one panel, their sum "reward_per_step"."""
+
+
+def with_reward_per_step(series: dict[str, list[float]]) -> dict[str, list[float]]:
+    """A run's series with its reward terms (reward_<term>: the rollout's mean per step) summed into one,
+    "reward_per_step": the curve that exists from the first iteration on, before any episode has finished."""
+    terms = [k for k in series if k.startswith(TERM_PREFIX) and k != "reward_per_step"]
+    if not terms:
+        return series
+    out = {k: v for k, v in series.items() if k not in terms}
+    out["reward_per_step"] = np.sum([np.asarray(series[k], dtype=np.float64) for k in terms], axis=0).tolist()
+    return out
 
 
 def metric_keys(curves: dict[str, dict[str, list[float]]]) -> list[str]:
@@ -30,7 +47,10 @@ def metric_keys(curves: dict[str, dict[str, list[float]]]) -> list[str]:
 
 
 def plot_learning_curves(curves: dict[str, dict[str, list[float]]], path: Path) -> Path:
-    """Write the PNG (atomically) to `path` and return it; one line per run in every panel it has."""
+    """Write the PNG (atomically) to `path` and return it; one line per run in every panel it has. A run's reward
+    terms (reward_<term>) are drawn summed (reward per step); a panel no run has a finite value in (the episode
+    metrics of runs whose rollouts are shorter than an episode: smoke) says so instead of being empty."""
+    curves = {run: with_reward_per_step(series) for run, series in curves.items()}
     metrics = metric_keys(curves)
     if not metrics:
         raise DataError("learning-curve figure: no run has a metric; pass e.g. {'run': {'reward': [...]}}")
@@ -50,11 +70,14 @@ def plot_learning_curves(curves: dict[str, dict[str, list[float]]], path: Path) 
     for ax, key in zip(axes[:, 0], metrics, strict=True):
         ax.set_ylabel(KNOWN_METRICS.get(key, key), fontsize=8)
         ax.grid(alpha=0.3)
+        if not any(np.isfinite(np.asarray(series.get(key, []), dtype=np.float64)).any() for series in curves.values()):
+            ax.text(0.5, 0.5, "no episode finished in any run (the rollouts are shorter than an episode)",
+                    transform=ax.transAxes, ha="center", va="center", fontsize=8, color="0.4")
     fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=min(4, len(handles)), fontsize=7)
     axes[-1, 0].set_xlabel("PPO iteration")
     fig.suptitle("learning curves", fontsize=10)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
+        fig.savefig(tmp, dpi=120, format="png", bbox_inches="tight")  # every title and legend whole
     return Path(path)
 
 
@@ -84,5 +107,5 @@ def plot_validation_curves(runs: dict[str, dict[str, dict[str, list[float]]]], l
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncol=min(4, len(labels)), fontsize=7)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
+        fig.savefig(tmp, dpi=120, format="png", bbox_inches="tight")  # every title and legend whole
     return Path(path)

@@ -75,5 +75,5 @@ def plot_deceleration(
     ax_x.legend(loc="upper left", fontsize=7)
     fig.suptitle(title or "deceleration after state B", fontsize=10)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
+        fig.savefig(tmp, dpi=120, format="png", bbox_inches="tight")  # every title and legend whole
     return Path(path)

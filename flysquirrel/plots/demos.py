@@ -68,5 +68,5 @@ def plot_demos(
     who = "pilots (copy 0) and base policy closed loop" if policies else "demonstrations (copy 0)"
     fig.suptitle(f"{who}: wing action, acceleration phase shaded", fontsize=10)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
+        fig.savefig(tmp, dpi=120, format="png", bbox_inches="tight")  # every title and legend whole
     return Path(path)

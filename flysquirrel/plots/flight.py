@@ -54,5 +54,5 @@ def plot_flight(
         ax.grid(alpha=0.3)
     fig.suptitle(title, fontsize=10)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
+        fig.savefig(tmp, dpi=120, format="png", bbox_inches="tight")  # every title and legend whole
     return path

@@ -193,6 +193,6 @@ def plot_wing(geom: WingGeometry, rows: list[dict], switch: float | None, path: 
         fontsize=9,
     )
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
+        fig.savefig(tmp, dpi=110, format="png", bbox_inches="tight")  # every title and legend whole
     return Path(path)
 
