@@ -185,17 +185,18 @@ def discussion(table: dict, metrics: dict) -> list[str]:
         paras.append("Gain of the residual policy over the nominal drone in decreased velocity, closed loop, "
                      "randomized coefficients: " + "; ".join(parts) + ".")
     timing = []
-    for t, m in metrics.items():
+    for t, m in metrics.items():  # one short line per duration: who opens when, and how much before B
         cells = []
         for name in ("residual", "base", "pilot", "naive"):
             if name in m:
                 o, a = m[name]["opening_time_rel_b_s"]["mean"], m[name]["mean_action_accel"]["mean"]
-                o_txt = "never" if o is None or (isinstance(o, float) and math.isnan(o)) else f"{o:+.3f} s"
-                cells.append(f"{name} opens {o_txt}, mean a during acceleration {a:.3f}")
-        timing.append(f"{t} s: " + ", ".join(cells))
+                never = o is None or (isinstance(o, float) and math.isnan(o))
+                cells.append(f"{name} {'never opens' if never else f'opens at t_B {o:+.3f} s'} (a {a:.3f}).")
+        timing.append(f"T = {t} s: " + " ".join(cells))
     if timing:
-        paras.append("Opening time relative to t_B (first a >= 0.5; negative = before the end of acceleration): "
-                     + "; ".join(timing) + ".")
+        paras.append("When the wings open: the first a >= 0.5, relative to t_B (negative: before the end of "
+                     "acceleration). In brackets: the mean a during acceleration. Policy metrics has the spread.")
+        paras += timing
     return paras
 
 

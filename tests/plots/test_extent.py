@@ -42,3 +42,17 @@ def test_learning_curves_of_runs_without_a_finished_episode_draw_the_reward_per_
     line = (np.abs(img - C0).sum(axis=-1) < 30).sum()
     assert line > 100, line  # the reward-per-step line is drawn (the legend's sample alone is ~30 pixels)
     assert _edges_are_white(path)
+
+
+def test_the_opening_time_discussion_is_one_short_line_per_duration():
+    from flysquirrel.pipeline.results import discussion
+
+    def cell(opening_s: float, accel: float) -> dict:
+        return {"opening_time_rel_b_s": {"mean": opening_s}, "mean_action_accel": {"mean": accel}}
+
+    metrics = {"2.0": {"residual": cell(0.05, 0.01), "base": cell(-0.1, 0.2)},
+               "2.3": {"residual": cell(0.025, 0.0), "base": cell(math.nan, 0.0)}}
+    paras = discussion({}, metrics)
+    assert paras[1:] == ["T = 2.0 s: residual opens at t_B +0.050 s (a 0.010). base opens at t_B -0.100 s (a 0.200).",
+                         "T = 2.3 s: residual opens at t_B +0.025 s (a 0.000). base never opens (a 0.000)."]
+    assert all(len(sentence) < 120 for p in paras for sentence in p.split(". "))
