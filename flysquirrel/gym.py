@@ -8,7 +8,7 @@ imports the package itself first. Both classes are the package's envs (`env.FlyS
 plus `render_mode="rgb_array"`; keyword arguments other than cfg, flight, seed and render_mode replace fields of
 the EnvConfig, e.g. `gymnasium.make("FlySquirrel-v0", durations_s=(2.3,), randomize_coefs=False)`.
 
-The frame is the side view of the GIF (`plots/animation.py`: the same projection, membrane polygons and arms),
+The frame is the side view of the GIF (`plots/sideview.py`: the same projection, membrane polygons and arms),
 FRAME_HEIGHT x FRAME_WIDTH RGB uint8, drawn with Pillow at twice the size and averaged down (anti-aliasing);
 no matplotlib figure per step (15-30 ms a frame on the shared 2-core CPU, where one step of one drone takes 5-10 ms):
     header     time, forward speed, wing opening and membrane area of both wings
@@ -42,7 +42,14 @@ from flysquirrel import paper
 from flysquirrel.config import EnvConfig, FlightConfig, WingGeometry
 from flysquirrel.env import FlySquirrelEnv, FlySquirrelVecEnv
 from flysquirrel.errors import ConfigError
-from flysquirrel.plots.animation import CLOSE_UP_M, DRONE_FRACTION, _arms_b, _body_to_world, _membrane_b, _project
+from flysquirrel.plots.sideview import (
+    CLOSE_UP_M,
+    DRONE_FRACTION,
+    arm_segments_b,
+    body_to_world,
+    left_membrane_b,
+    project,
+)
 from flysquirrel.sim.flight import FlightModel, FlightState, reference_at
 from flysquirrel.sim.wing import polygon_area_centroid
 
@@ -216,17 +223,17 @@ class SideView:
         quat = v.quat_wb[i : i + 1].double().cpu().numpy()  # (1, 4)
         pos = v.pos_w[i : i + 1].double().cpu().numpy()  # (1, 3)
         opening = float(v.wing_opening[i])
-        track = _project(self.track_w[i, : step + 1].double().cpu().numpy())  # (k + 1, 2) screen m
+        track = project(self.track_w[i, : step + 1].double().cpu().numpy())  # (k + 1, 2) screen m
         panel = self.panels[d]
         # the GIF's geometry (plots/animation.py): membranes at the actual opening, arms, oblique projection
-        left_b = _membrane_b(self.geometry, np.array([opening]))  # (1, 10, 3)
+        left_b = left_membrane_b(self.geometry, np.array([opening]))  # (1, 10, 3)
         right_b = left_b * np.array([1.0, -1.0, 1.0])
-        arms_b = _arms_b(self.geometry).reshape(1, 10, 3)
+        arms_b = arm_segments_b(self.geometry).reshape(1, 10, 3)
         area_m2, _ = polygon_area_centroid(torch.as_tensor(left_b[..., :2]))
         centred = np.zeros((1, 3))
-        far, near = (_project(_body_to_world(b, quat, centred, 1.0))[0] for b in (left_b, right_b))  # (10, 2)
-        arms = _project(_body_to_world(arms_b, quat, centred, 1.0))[0].reshape(5, 2, 2)
-        arms_track = _project(_body_to_world(arms_b, quat, pos, panel.scale))[0].reshape(5, 2, 2)
+        far, near = (project(body_to_world(b, quat, centred, 1.0))[0] for b in (left_b, right_b))  # (10, 2)
+        arms = project(body_to_world(arms_b, quat, centred, 1.0))[0].reshape(5, 2, 2)
+        arms_track = project(body_to_world(arms_b, quat, pos, panel.scale))[0].reshape(5, 2, 2)
 
         frame = Image.new("RGB", (FRAME_WIDTH * _SS, FRAME_HEIGHT * _SS), "white")
         top, split = _HEADER * _SS, (FRAME_WIDTH - _CLOSE_W) * _SS

@@ -22,7 +22,7 @@ LAYERS = (
     ("eval",),
     ("experiments",),
     ("plots",),
-    ("gym",),  # gymnasium's entry points draw the plots' side view
+    ("gym", "sb3"),  # gymnasium's entry points draw the plots' side view; sb3 adapts the gym env for SB3
     ("pipeline",),
     ("report",),
     ("bench",),

@@ -18,9 +18,9 @@ from flysquirrel.io import write_json
 class EvaluateArgs:
     """Evaluate wing controllers on randomized drones, closed loop and open loop (paper §IV, Table III)."""
 
-    wings: tuple[str, ...]
-    """Wing controllers, each folded | open | after-b | policy:FILE (model.pt, policy.pt or .onnx) |
-    schedule:FILE (replayed open loop only, e.g. a pilot's recorded actions)."""
+    wings: tuple[str, ...] = ()
+    """Required: the wing controllers, each folded | open | after-b | policy:FILE (model.pt, policy.pt or .onnx) |
+    schedule:FILE (replayed open loop only, e.g. a pilot's recorded actions); e.g. --wings policy:policy.pt."""
     duration: float = 2.0
     """Reference duration T, s (paper: 2.0, 2.3, 2.6)."""
     episodes: int = 256
@@ -53,7 +53,10 @@ def run(args: EvaluateArgs) -> int:
     if args.episodes < 1:
         raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
     set_threads(args.threads)
-    if not args.wings or len(set(args.wings)) != len(args.wings) or NOMINAL in args.wings:
+    if not args.wings:
+        raise ConfigError("no controller to evaluate: pass --wings with one or more of folded, open, after-b, "
+                          "policy:FILE, schedule:FILE (e.g. --wings policy:runs/train/policy.pt after-b)")
+    if len(set(args.wings)) != len(args.wings) or NOMINAL in args.wings:
         raise ConfigError(f"--wings needs distinct controllers (not {NOMINAL!r}, always flown), got {list(args.wings)}")
     console = Console(stderr=True)
     controllers, schedules = {}, {}

@@ -6,6 +6,8 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import tyro
+
 from flysquirrel.commands import FlightFlags, say
 from flysquirrel.config import FlightConfig, TrajectoryConfig
 from flysquirrel.errors import DataError
@@ -15,8 +17,8 @@ from flysquirrel.errors import DataError
 class AnimateArgs:
     """Render a run's residual and nominal flights as a side-by-side MP4 (1280x720, real time)."""
 
-    run: Path
-    """A `flysquirrel reproduce` run folder (its results/flights/T<T>-<name>.npz)."""
+    run: tyro.conf.Positional[Path]
+    """A `flysquirrel reproduce` run folder (its results/flights/T<T>-<name>.npz), as in `flysquirrel report RUN`."""
     duration: float = 2.3
     """Reference duration T, s, of the flights to show."""
     flights: tuple[str, ...] = ("residual", "nominal")

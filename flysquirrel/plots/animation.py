@@ -18,23 +18,15 @@ import math
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from flysquirrel.config import WingGeometry
 from flysquirrel.errors import DataError
 from flysquirrel.io import atomic_path
-from flysquirrel.sim.rotation import quat_rotate
+from flysquirrel.plots.sideview import CLOSE_UP_M, DRONE_FRACTION, project, row_data
 from flysquirrel.sim.trajectory import ReferenceTimes
-from flysquirrel.sim.wing import DECAGON, OCTAGON, is_decagon, polygon_area_centroid, wing_points
 
 MAX_FRAMES = 120
 """Frames when stride is None (stride = ceil(states / MAX_FRAMES))."""
-OBLIQUE = 0.5 * np.array([math.cos(math.radians(210.0)), math.sin(math.radians(210.0))])
-"""Screen offset per metre of world y (towards the viewer)."""
-DRONE_FRACTION = 0.08
-"""Drawn body length on the track as a fraction of the track's x span (sets the magnification)."""
-CLOSE_UP_M = 0.3
-"""Half width of the close-up view, m."""
 
 
 def _frame_indices(logs: dict, stride: int | None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -53,63 +45,6 @@ def _frame_indices(logs: dict, stride: int | None) -> tuple[np.ndarray, dict[str
     idx = {k: np.clip(np.searchsorted(log.time_s, frame_t + 1e-9, side="right") - 1, 0, len(log.time_s) - 1)
            for k, log in logs.items()}
     return frame_t, idx
-
-
-def _project(pts_w: np.ndarray) -> np.ndarray:
-    """World (..., 3) -> oblique side-view screen (..., 2): (x, h = -z) plus the y offset."""
-    return np.stack((pts_w[..., 0], -pts_w[..., 2]), axis=-1) + pts_w[..., 1:2] * OBLIQUE
-
-
-def _body_to_world(pts_b: np.ndarray, quat_wb: np.ndarray, pos_w: np.ndarray, scale: float) -> np.ndarray:
-    """Body points (F, P, 3) magnified by scale, rotated by quat_wb (F, 4), moved to pos_w (F, 3)."""
-    q = torch.as_tensor(quat_wb, dtype=torch.float64)[:, None, :].expand(-1, pts_b.shape[1], -1)
-    rotated = quat_rotate(q, torch.as_tensor(scale * pts_b, dtype=torch.float64)).numpy()
-    return rotated + pos_w[:, None, :]
-
-
-def _membrane_b(geometry: WingGeometry, opening: np.ndarray) -> np.ndarray:
-    """The LEFT membrane polygon per frame, body frame, (F, 10, 3): the decagon, or the octagon with {1}
-    repeated in the places of {2} and {3} (same drawing, one array shape); the right wing mirrors it in y."""
-    pts = wing_points(geometry, torch.as_tensor(np.clip(opening, 0.0, 1.0), dtype=torch.float64))  # (F, 12, 2)
-    dec = is_decagon(pts).numpy()  # (F,)
-    octagon_10 = (OCTAGON[0], OCTAGON[0], *OCTAGON)
-    order = np.where(dec[:, None], np.array(DECAGON), np.array(octagon_10))  # (F, 10)
-    xy = np.take_along_axis(pts.numpy(), order[..., None], axis=1)
-    return np.concatenate((xy, np.full((*xy.shape[:2], 1), geometry.membrane_z_m)), axis=-1)
-
-
-def _arms_b(geometry: WingGeometry) -> np.ndarray:
-    """Body-frame segments (5, 2, 3): origin -> motor for front-left, rear-left, rear-right, front-right,
-    then the fuselage along x_b between the motor stations (drawn thicker, it shows the pitch)."""
-    (fx, fo), (rx, ro) = geometry.front_motor_m, geometry.rear_motor_m
-    motors = np.array([[fx, -fo, 0.0], [rx, -ro, 0.0], [rx, ro, 0.0], [fx, fo, 0.0]])  # left: y_b = -outboard
-    arms = np.stack((np.zeros_like(motors), motors), axis=1)
-    fuselage = np.array([[[rx, 0.0, 0.0], [fx, 0.0, 0.0]]])
-    return np.concatenate((arms, fuselage))
-
-
-def _row_data(log, k: np.ndarray, env_index: int, geometry: WingGeometry, scale: float) -> dict[str, np.ndarray]:
-    """Everything a row draws per frame f (k[f] = the log's state index), screen coordinates in m."""
-    pos_w, quat = log.pos_w[env_index, k], log.quat_wb[env_index, k]  # (F, 3), (F, 4)
-    origin = np.zeros_like(pos_w)
-    left_b = _membrane_b(geometry, log.opening[env_index, k])  # (F, 10, 3)
-    right_b = left_b * np.array([1.0, -1.0, 1.0])
-    arms_b = np.broadcast_to(_arms_b(geometry).reshape(1, 10, 3), (len(k), 10, 3))
-    area_m2, _ = polygon_area_centroid(torch.as_tensor(left_b[..., :2]))
-    pitch_ref = log.pitch_ref[env_index, k]
-    ref_dir = np.stack((np.cos(pitch_ref), np.sin(pitch_ref)), axis=-1)  # nose-up pitch tilts x towards h
-    return {
-        "track": _project(log.pos_w[env_index]),  # (K + 1, 2)
-        "k": k,
-        "arms_track": _project(_body_to_world(arms_b, quat, pos_w, scale)).reshape(-1, 5, 2, 2),
-        "arms": _project(_body_to_world(arms_b, quat, origin, 1.0)).reshape(-1, 5, 2, 2),
-        "left": _project(_body_to_world(left_b, quat, origin, 1.0)),  # (F, 10, 2), true scale, drone-centred
-        "right": _project(_body_to_world(right_b, quat, origin, 1.0)),
-        "ref": np.stack((-CLOSE_UP_M * ref_dir, CLOSE_UP_M * ref_dir), axis=1),  # (F, 2, 2)
-        "area_cm2": 2e4 * area_m2.numpy(),  # both wings
-        "opening": log.opening[env_index, k],
-        "speed": log.vel_w[env_index, k, 0],
-    }
 
 
 def render_flight_gif(
@@ -142,12 +77,12 @@ def render_flight_gif(
             raise DataError(f"flight log {label!r} has {log.pos_w.shape[0]} env(s); env_index {env_index} "
                             "is out of range")
     frame_t, idx = _frame_indices(logs, stride)
-    tracks = np.concatenate([_project(log.pos_w[env_index]) for log in logs.values()])
+    tracks = np.concatenate([project(log.pos_w[env_index]) for log in logs.values()])
     x_lo, x_hi = tracks[:, 0].min(), tracks[:, 0].max()
     x_span = max(x_hi - x_lo, 1.0)
     scale = max(1.0, DRONE_FRACTION * x_span / geometry.envelope_m[0])
     pad = 0.6 * scale * geometry.envelope_m[0]  # room for the magnified drone around the track
-    rows = {label: _row_data(log, idx[label], env_index, geometry, scale) for label, log in logs.items()}
+    rows = {label: row_data(log, idx[label], env_index, geometry, scale) for label, log in logs.items()}
     h_range = max(np.ptp(r["track"][:, 1]) for r in rows.values())
     h_half = 0.5 * max(h_range + 2 * pad, 0.33 * (x_span + 2 * pad))  # at least as tall as the close-up
 
@@ -166,7 +101,7 @@ def render_flight_gif(
         ax.set(xlim=(x_lo - pad, x_hi + pad), ylim=(h_mid - h_half, h_mid + h_half), aspect="equal")
         ax.plot(tr[:, 0], tr[:, 1], color="0.8", lw=1.0)
         for name, t_knot in zip("ABCD", (times.t_a, times.t_b, times.t_c, times.t_d), strict=True):
-            p = _project(np.array([np.interp(t_knot, log.time_s, log.pos_w[env_index, :, j]) for j in range(3)]))
+            p = project(np.array([np.interp(t_knot, log.time_s, log.pos_w[env_index, :, j]) for j in range(3)]))
             ax.plot(*p, "k|", ms=8)
             ax.annotate(name, p, xytext=(0, 6), textcoords="offset points", ha="center", fontsize=7)
         ax.set_title(label, fontsize=8, loc="left")

@@ -32,7 +32,7 @@ import torch
 from flysquirrel.config import FlightConfig, WingGeometry
 from flysquirrel.errors import DataError, UserError
 from flysquirrel.io import atomic_path
-from flysquirrel.plots.animation import _arms_b, _membrane_b
+from flysquirrel.plots.sideview import arm_segments_b, left_membrane_b
 from flysquirrel.rollout import FlightLog
 from flysquirrel.sim.dynamics import DynamicsParams, body_wrench, interp_uniform
 from flysquirrel.sim.rotation import quat_conj, quat_mul, quat_rotate
@@ -109,8 +109,8 @@ def ear_clip(poly: np.ndarray) -> list[tuple[int, int, int]]:
 
 def membrane_mesh(geometry: WingGeometry, opening: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Both membranes per state, body FRD: vertices (2V, 3), left wing first, right = its mirror in y, and
-    triangles (2 (V - 2), 3); V = 10 (decagon) or 8 (octagon, the padding of `_membrane_b` dropped)."""
-    left = _membrane_b(geometry, opening)  # (K, 10, 3); an octagon repeats {1} in places 0..2
+    triangles (2 (V - 2), 3); V = 10 (decagon) or 8 (octagon, the padding of `left_membrane_b` dropped)."""
+    left = left_membrane_b(geometry, opening)  # (K, 10, 3); an octagon repeats {1} in places 0..2
     verts, tris = [], []
     for poly in left:
         keep = np.r_[True, np.any(np.abs(np.diff(poly, axis=0)) > 0, axis=-1)]  # drop repeated points
@@ -190,7 +190,7 @@ def _log_flight(rec, rr, root: str, name: str, label: str, log: FlightLog, i: in
     body = f"{root}/body"
     rec.send_columns(body, indexes=states, columns=rr.Transform3D.columns(
         translation=origin_w, quaternion=np.roll(quat, -1, axis=-1)))  # rerun takes x, y, z, w
-    arms = _arms_b(geometry)  # (5, 2, 3): 4 arms, then the fuselage
+    arms = arm_segments_b(geometry)  # (5, 2, 3): 4 arms, then the fuselage
     motors = params.motor_pos_b.numpy()  # (4, 3): 1 front-left, 2 rear-left, 3 rear-right, 4 front-right
     rec.log(f"{body}/frame", rr.LineStrips3D(list(arms), colors=[(40, 40, 40)], radii=[0.006] * 4 + [0.012]),
             static=True)

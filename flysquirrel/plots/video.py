@@ -25,7 +25,7 @@ import numpy as np
 from flysquirrel.config import WingGeometry
 from flysquirrel.errors import DataError, UserError
 from flysquirrel.io import atomic_path
-from flysquirrel.plots.animation import CLOSE_UP_M, _project, _row_data
+from flysquirrel.plots.sideview import CLOSE_UP_M, project, row_data
 from flysquirrel.rollout import FlightLog
 from flysquirrel.sim.trajectory import ReferenceTimes
 
@@ -137,12 +137,12 @@ def _layout(fig, logs, times, idx, frame_t, geometry, env_index):
     from matplotlib.patches import Polygon, Rectangle
 
     n = len(logs)
-    tracks = np.concatenate([_project(log.pos_w[env_index]) for log in logs.values()])
+    tracks = np.concatenate([project(log.pos_w[env_index]) for log in logs.values()])
     x_lo, x_hi = tracks[:, 0].min(), tracks[:, 0].max()
     x_span = max(x_hi - x_lo, 1.0)
     scale = max(1.0, DRONE_FRACTION * x_span / geometry.envelope_m[0])
     pad = 0.6 * scale * geometry.envelope_m[0]  # room for the magnified drone around the track
-    rows = {label: _row_data(log, idx[label], env_index, geometry, scale) for label, log in logs.items()}
+    rows = {label: row_data(log, idx[label], env_index, geometry, scale) for label, log in logs.items()}
 
     fs_big, fs, fs_small = 20, 15, 12  # points; at 100 dpi (720 px high) 28, 21, 17 px
     mono = {"family": "monospace", "animated": True}
@@ -161,7 +161,7 @@ def _layout(fig, logs, times, idx, frame_t, geometry, env_index):
         _equal_limits(ax, (x_lo - pad, x_hi + pad), (tr[:, 1].min() - pad, tr[:, 1].max() + pad))
         ax.plot(tr[:, 0], tr[:, 1], color="0.85", lw=1.5)
         for name, t_knot in zip("ABCD", (times.t_a, times.t_b, times.t_c, times.t_d), strict=True):
-            p = _project(np.array([np.interp(t_knot, log.time_s, log.pos_w[env_index, :, j]) for j in range(3)]))
+            p = project(np.array([np.interp(t_knot, log.time_s, log.pos_w[env_index, :, j]) for j in range(3)]))
             ax.plot(*p, "k|", ms=14, mew=1.5)
             ax.annotate(name, p, xytext=(0, 9), textcoords="offset points", ha="center", fontsize=fs_small)
         ax.set_title(label, fontsize=fs, loc="left", color=color, weight="bold")
@@ -196,7 +196,7 @@ def _layout(fig, logs, times, idx, frame_t, geometry, env_index):
         moving += list(art.values())
         k_cmd = np.minimum(row["k"], log.wing_cmd.shape[1] - 1)  # per-step entries: K, states K + 1
         rows_art.append((art, row, {
-            "pos": _project(log.pos_w[env_index, row["k"]]),  # (F, 2) drone on the track
+            "pos": project(log.pos_w[env_index, row["k"]]),  # (F, 2) drone on the track
             "pitch_deg": np.degrees(log.pitch[env_index, row["k"]]),
             "pitch_ref_deg": np.degrees(log.pitch_ref[env_index, row["k"]]),
             "wing_cmd": log.wing_cmd[env_index, k_cmd],

@@ -14,9 +14,10 @@ from PIL import Image
 from flysquirrel.config import WingGeometry
 from flysquirrel.errors import DataError
 from flysquirrel.plots.actions import plot_wing_actions
-from flysquirrel.plots.animation import _membrane_b, _row_data, render_flight_gif
+from flysquirrel.plots.animation import render_flight_gif
 from flysquirrel.plots.curves import metric_keys, plot_learning_curves
 from flysquirrel.plots.decel import plot_deceleration, stopping_metrics
+from flysquirrel.plots.sideview import left_membrane_b, row_data
 from flysquirrel.rollout import FlightLog
 from flysquirrel.sim.trajectory import ReferenceTimes
 from flysquirrel.sim.wing import wing_area_centroid
@@ -87,7 +88,7 @@ def test_membrane_in_the_animation_is_the_simulators():
     """The drawn polygon (octagon padded to 10 points) has the area wing.py computes: 173 -> 661 cm^2."""
     geom = WingGeometry()
     opening = np.array([0.0, 0.5, 0.9, 1.0])  # 0.9 and 1.0 are octagons (switch at 0.81)
-    poly = _membrane_b(geom, opening)[..., :2]  # (4, 10, 2)
+    poly = left_membrane_b(geom, opening)[..., :2]  # (4, 10, 2)
     x, y = poly[..., 0], poly[..., 1]
     drawn = 0.5 * np.abs((x * np.roll(y, -1, -1) - np.roll(x, -1, -1) * y).sum(-1))  # shoelace
     area, _, _ = wing_area_centroid(geom, torch.as_tensor(opening, dtype=torch.float64))
@@ -99,7 +100,7 @@ def test_drawn_drone_follows_the_logged_pitch():
     """Side view: nose up (+0.8 rad after B) puts the fuselage's front end above its rear end, nose down below.
     Fuselage from x_b = -0.145 to +0.145 m: height difference 0.29 sin(pitch) m (y = 0, no oblique offset)."""
     log = fake_log()
-    row = _row_data(log, np.array([0, 40]), 0, WingGeometry(), 1.0)
+    row = row_data(log, np.array([0, 40]), 0, WingGeometry(), 1.0)
     (rear0, front0), (rear1, front1) = row["arms"][0, 4], row["arms"][1, 4]  # the fuselage segment
     assert front0[1] - rear0[1] == pytest.approx(0.29 * np.sin(-0.5))  # t = 0: pitch -0.5 rad
     assert front1[1] - rear1[1] == pytest.approx(0.29 * np.sin(0.8))  # t = 2 s: pitch +0.8 rad
