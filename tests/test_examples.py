@@ -99,3 +99,29 @@ def test_sb3_ppo(capsys):
         evaluation["closed_loop"]["nominal"]["episode_return"]["mean"]
     text = capsys.readouterr().out
     assert "v_B - v_E" in text and "over the last 4 episodes" in text and "oracle" in text
+
+
+def test_custom_reward(capsys):
+    out = _example("custom_reward")(["--duration", "2.0", "--episodes", "2", "--action-rate", "2.0"])
+    paper, calm, sparse = "paper", "calm (action_rate 2)", "paper, sparse"
+    # one switch 0 -> 1 at B costs the action-rate weight once: 0.275 (paper), 2.0 (calm)
+    assert out[(paper, "open after B")]["action_rate"] == pytest.approx(-0.275, abs=1e-6)
+    assert out[(calm, "open after B")]["action_rate"] == pytest.approx(-2.0, abs=1e-6)
+    # flapping: the same switches under both weights, so the penalties scale by 2.0 / 0.275
+    flaps = out[(paper, "flapping after B")]["action_rate"]
+    assert flaps < -1.0 and out[(calm, "flapping after B")]["action_rate"] == pytest.approx(flaps * 2.0 / 0.275)
+    for behaviour in ("folded", "open after B", "flapping after B"):
+        # the weights change only their own term; sparse pays the same sums as dense (to float32 rounding)
+        assert out[(calm, behaviour)]["speed_decrease"] == out[(paper, behaviour)]["speed_decrease"]
+        assert out[(sparse, behaviour)]["return"] == pytest.approx(out[(paper, behaviour)]["return"], abs=1e-3)
+    assert "episode return R" in capsys.readouterr().out
+
+
+def test_config_yaml_is_a_flight_config():
+    from flysquirrel.config import FlightConfig
+    from flysquirrel.config.files import flight_config_from_file
+
+    flight = flight_config_from_file(EXAMPLES / "config.yaml")
+    assert flight.servo.rate_limit_deg_s == 420.0 and flight.vehicle.mass_kg == 0.66
+    assert flight.sim.integrator == "rk4" and flight.sim.substeps == 4
+    assert flight.wing == FlightConfig().wing and flight.aero == FlightConfig().aero  # the rest: defaults
