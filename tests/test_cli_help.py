@@ -42,8 +42,10 @@ def _variants(span: str) -> list[str]:
     per alternative, placeholders replaced (PLACEHOLDERS)."""
     line = re.sub(r"[\[\]]", " ", span.replace("\n", " "))
     words = [PLACEHOLDERS.get(w.removesuffix("..."), w.removesuffix("...")) for w in line.split()]
-    line = " ".join(re.sub(r"(?<=[=:])(T|N|S|DIR|FILE|NAME|SPEC)\b", lambda m: PLACEHOLDERS[m.group(1)], w)
-                    for w in words if w)
+    inside = r"(?<=[=:])(T|N|S|DIR|FILE|NAME|SPEC)\b|^(DIR|RUN)(?=/)"  # policy:FILE, DIR/config.json
+    line = " ".join(re.sub(inside, lambda m: PLACEHOLDERS[m.group(0)], w) for w in words if w)
+    # a run folder's config.json read by --config: examples/config.yaml stands in (same kind of file, one that exists)
+    line = re.sub(r"--config runs/x/\S+", "--config examples/config.yaml", line)
     alternation = re.search(r"\S*\\\|\S*", line)
     if alternation is None:
         return [line]
@@ -61,7 +63,9 @@ def readme_commands() -> list[str]:
     for block in re.findall(r"```(?:bash|sh|console)?\n(.*?)```", text, flags=re.S):
         spans += [line.split(" #")[0] for line in block.replace("\\\n", " ").splitlines()
                   if line.startswith("flysquirrel ")]
-    return [v for span in spans if span.strip() != "flysquirrel bench ..." for v in _variants(span)]
+    # `flysquirrel ...`, `flysquirrel bench ...`: the command family, not a command line
+    return [v for span in spans if not re.fullmatch(r"flysquirrel( \w+)? \.\.\.", span.strip())
+            for v in _variants(span)]
 
 
 def test_the_readme_notation_expands():

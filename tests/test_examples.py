@@ -125,3 +125,15 @@ def test_config_yaml_is_a_flight_config():
     assert flight.servo.rate_limit_deg_s == 420.0 and flight.vehicle.mass_kg == 0.66
     assert flight.sim.integrator == "rk4" and flight.sim.substeps == 4
     assert flight.wing == FlightConfig().wing and flight.aero == FlightConfig().aero  # the rest: defaults
+
+
+def test_readme_clients_block_runs_as_written(capsys):
+    pytest.importorskip("stable_baselines3")
+    text = (ROOT / "README.md").read_text()
+    section = text.split("\n## With gymnasium, stable-baselines3 and Minari\n", 1)[1].split("\n## ", 1)[0]
+    (block,) = re.findall(r"```python\n(.*?)```", section, flags=re.S)
+    scope: dict = {}
+    exec(compile(block, "README.md: With gymnasium, stable-baselines3 and Minari", "exec"), scope)
+    assert scope["model"].num_timesteps == 8192 and scope["venv"].num_envs == 256
+    assert scope["info"]["flysquirrel"]["decreased_velocity"] > 0.0  # the folded drone slows down
+    assert scope["info"]["episode"]["l"] == scope["env"].unwrapped.vec.model.num_steps[0].item()
