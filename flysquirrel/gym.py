@@ -19,6 +19,10 @@ no matplotlib figure per step (15-30 ms a frame on the shared 2-core CPU, where 
 After an episode ends the frame shows its last state until the next step (SAME_STEP autoreset has already
 started the next episode; a video should end on the finished flight, not on the hover of the next one).
 
+gymnasium's conventions: the paper's metrics of a finished episode are `info[INFO_KEY]` ("flysquirrel"), not
+`info["episode"]` (RecordEpisodeStatistics' and SB3 Monitor's key); a process forked from one that used torch (an
+AsyncVectorEnv worker under Linux's default start method) flies with one torch thread (`_one_thread_after_fork`).
+
 The vector env's `render()` follows gymnasium's vector contract, one frame per env, but draws lazily:
 it returns `SideViewFrames`, a sequence whose frame i is drawn when read (`frames[0]` costs one frame, also at
 N = 4096); the frames describe the state at the `render()` call and refuse to be read after the next step.
