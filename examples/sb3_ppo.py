@@ -14,9 +14,10 @@
 This shows the plumbing, not a tuned learner. At the defaults (one run, seed 0, `OMP_NUM_THREADS=1 /usr/bin/time
 python examples/sb3_ppo.py`): 2,031,616 env-steps, 92 s of CPU time in all (428 s wall on the shared 2-core machine
 while a test suite ran beside it); SB3's PPO with its default Gaussian policy did not beat the folded drone (return
-R 66.21 vs 66.53 over 64 drones; the oracle's schedule 67.33). Most of the time is SB3's own: its policy forward per
-step and 10 epochs of minibatch updates (the adapter's step is ~3 us of CPU per drone, README Speed). The paper's
-method, residual PPO on the pretrained base, is `flysquirrel train`.
+R 66.21 vs 66.53 over 64 drones; the oracle's schedule 67.33). The env's steps account for about 6 s of the CPU time
+(2.9 us per drone-step through the adapter, README Speed, x 2.03 M); the rest is SB3's PPO (its policy forward per
+step, 10 epochs of minibatch updates), the oracle's search and the evaluation. The paper's method, residual PPO on
+the pretrained base, is `flysquirrel train`.
 """
 
 from __future__ import annotations
