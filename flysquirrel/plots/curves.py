@@ -73,6 +73,7 @@ def plot_learning_curves(curves: dict[str, dict[str, list[float]]], path: Path) 
         if not any(np.isfinite(np.asarray(series.get(key, []), dtype=np.float64)).any() for series in curves.values()):
             ax.text(0.5, 0.5, "no episode finished in any run (the rollouts are shorter than an episode)",
                     transform=ax.transAxes, ha="center", va="center", fontsize=8, color="0.4")
+            ax.set_yticks([])  # no scale for no data
     fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=min(4, len(handles)), fontsize=7)
     axes[-1, 0].set_xlabel("PPO iteration")
     fig.suptitle("learning curves", fontsize=10)
