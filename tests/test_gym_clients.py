@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -66,9 +67,16 @@ env.close()
 def test_async_vector_env_with_the_default_start_method_from_a_plain_script():
     # a plain script (no __main__ guard), fork (Linux's default), torch's default thread count: it used to hang
     env = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"} | {"PYTHONPATH": str(ROOT)}
-    done = subprocess.run([sys.executable, "-c", ASYNC_SCRIPT], capture_output=True, text=True, env=env, timeout=60)
-    assert done.returncode == 0, done.stderr
-    out = json.loads(done.stdout)
+    proc = subprocess.Popen([sys.executable, "-c", ASYNC_SCRIPT], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env, start_new_session=True)  # its own group: the workers die with it
+    try:
+        stdout, stderr = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        pytest.fail("the async vector env hung for 60 s (forked workers waiting on torch's thread pool)")
+    assert proc.returncode == 0, stderr
+    out = json.loads(stdout)
     assert out["shape"] == [2, 36] and out["lengths"] == [out["steps"]] * 2 and out["ended"] == [True, True]
     assert min(out["v_B"]) > 1.0  # both drones' v_B, wings folded: a forward flight
 
