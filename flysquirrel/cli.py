@@ -197,17 +197,15 @@ def _defaults(cmd: Command, argv: list[str]):
 def _parse(cmd: Command, argv: list[str]):
     """tyro's parse of the command's flags; its error box is turned into one line (UserError)."""
     default = _defaults(cmd, argv)
-    captured, helptext, columns = io.StringIO(), io.StringIO(), os.environ.get("COLUMNS")
-    wants_help = _wants_help(argv)  # help at the terminal's width; an error box as one message per line
-    if not wants_help:
+    captured, columns = io.StringIO(), os.environ.get("COLUMNS")
+    if not _wants_help(argv):  # help at the terminal's width; an error box as one message per line
         os.environ["COLUMNS"] = "1000"  # tyro wraps at the terminal width
     try:
-        with contextlib.redirect_stderr(captured), contextlib.redirect_stdout(helptext if wants_help else sys.stdout):
+        with contextlib.redirect_stderr(captured):
             return tyro.cli(cmd.args, args=argv, prog=f"{PROG} {cmd.name}", default=default,
-                            description=cmd.args.__doc__)
+                            description=_fit(cmd.args.__doc__ or "", shutil.get_terminal_size().columns))
     except SystemExit as exc:
         if exc.code in (0, None):
-            print(_fit(helptext.getvalue(), shutil.get_terminal_size().columns), end="")
             raise
         raise UserError(_one_line(captured.getvalue(), cmd)) from None
     finally:
@@ -215,9 +213,17 @@ def _parse(cmd: Command, argv: list[str]):
 
 
 def _fit(text: str, width: int) -> str:
-    """tyro's --help with the lines longer than the terminal wrapped (it wraps its boxes, not the description)."""
-    return "".join(part + "\n" for line in text.splitlines()
-                   for part in (textwrap.wrap(line, width) if len(line) > width else [line]))
+    """The command's description wrapped at `width` (tyro wraps its boxes, not the description above them). tyro
+    joins a line to the one before unless it starts with a non-letter, so each wrapped line after the first is
+    indented by one space: tyro keeps it, and the terminal shows a hanging indent."""
+    lines: list[str] = []  # tyro's logical lines: a blank line or a non-letter start begins a new one
+    for raw in textwrap.dedent(text).strip().splitlines():
+        row = raw.strip()
+        if not row or not lines or not lines[-1] or not row[0].isalpha():
+            lines.append(row)
+        else:
+            lines[-1] += " " + row
+    return "\n".join(textwrap.fill(line, width, subsequent_indent=" ") if line else "" for line in lines)
 
 
 def _wants_help(argv: list[str]) -> bool:
