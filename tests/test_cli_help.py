@@ -24,6 +24,15 @@ def test_help_fits_the_terminal(command, monkeypatch, capsys):
     assert not too_long, too_long[:3]
 
 
+def test_the_description_wraps_as_tyro_reads_it():
+    from flysquirrel.cli import _fit
+
+    # tyro joins a line starting with a letter to the previous one: the docstring's two lines are one paragraph,
+    # wrapped at 16 with each continuation indented by a space (so tyro keeps the break); "- " starts its own line
+    text = "Alpha beta gamma delta.\n    More words.\n\n    - a list item"
+    assert _fit(text, 16) == "Alpha beta gamma\n delta. More\n words.\n\n- a list item"
+
+
 def test_an_error_stays_one_line_at_a_narrow_terminal(monkeypatch, capsys):
     monkeypatch.setenv("COLUMNS", "40")
     assert main(["fly", "--durtion", "2"]) == 2
