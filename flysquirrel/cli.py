@@ -19,7 +19,9 @@ import difflib
 import io
 import os
 import re
+import shutil
 import sys
+import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
@@ -91,9 +93,10 @@ COMMANDS = (
     Command(("bench", "train"), bench.BenchTrainArgs, bench.run_train),
     Command(("bench", "pretrain"), bench.BenchPretrainArgs, bench.run_pretrain),
     Command(("bench", "policy"), bench.BenchPolicyArgs, bench.run_policy),
+    Command(("bench", "gym"), bench.BenchGymArgs, bench.run_gym),
 )
 GROUPS = {"demos": "The demonstration dataset: generate, import, augment, show, export.",
-          "bench": "Benchmarks: sim, accuracy, compare, train, pretrain, policy."}
+          "bench": "Benchmarks: sim, accuracy, compare, train, pretrain, policy, gym."}
 
 
 def version() -> str:
@@ -200,17 +203,38 @@ def _parse(cmd: Command, argv: list[str]):
     """tyro's parse of the command's flags; its error box is turned into one line (UserError)."""
     default = _defaults(cmd, argv)
     captured, columns = io.StringIO(), os.environ.get("COLUMNS")
-    os.environ["COLUMNS"] = "1000"  # one message per box line: tyro wraps at the terminal width
+    if not _wants_help(argv):  # help at the terminal's width; an error box as one message per line
+        os.environ["COLUMNS"] = "1000"  # tyro wraps at the terminal width
     try:
         with contextlib.redirect_stderr(captured):
             return tyro.cli(cmd.args, args=argv, prog=f"{PROG} {cmd.name}", default=default,
-                            description=cmd.args.__doc__)
+                            description=_fit(cmd.args.__doc__ or "", shutil.get_terminal_size().columns))
     except SystemExit as exc:
         if exc.code in (0, None):
             raise
         raise UserError(_one_line(captured.getvalue(), cmd)) from None
     finally:
         os.environ.pop("COLUMNS") if columns is None else os.environ.__setitem__("COLUMNS", columns)
+
+
+def _fit(text: str, width: int) -> str:
+    """The command's description wrapped at `width` (tyro wraps its boxes, not the description above them). tyro
+    joins a line to the one before unless it starts with a non-letter, so each wrapped line after the first is
+    indented by one space: tyro keeps it, and the terminal shows a hanging indent."""
+    lines: list[str] = []  # tyro's logical lines: a blank line or a non-letter start begins a new one
+    for raw in textwrap.dedent(text).strip().splitlines():
+        row = raw.strip()
+        if not row or not lines or not lines[-1] or not row[0].isalpha():
+            lines.append(row)
+        else:
+            lines[-1] += " " + row
+    return "\n".join(textwrap.fill(line, width, subsequent_indent=" ") if line else "" for line in lines)
+
+
+def _wants_help(argv: list[str]) -> bool:
+    """Whether the flags ask for help (tyro prints it and exits 0): `-h` / `--help` before any `--`."""
+    flags = argv[: argv.index("--")] if "--" in argv else argv
+    return "-h" in flags or "--help" in flags
 
 
 def _one_line(box: str, cmd: Command) -> str:

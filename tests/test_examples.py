@@ -84,3 +84,56 @@ def test_train_new_duration(tmp_path, capsys):
     assert set(out["evaluation"]["closed_loop"]) == {"nominal", "residual", "base"}
     assert (tmp_path / "residual" / "policy.pt").is_file() and (tmp_path / "base" / "model.pt").is_file()
     assert "T = 1.5 s" in capsys.readouterr().out
+
+
+def test_sb3_ppo(capsys):
+    pytest.importorskip("stable_baselines3")
+    # 4 drones x 512 steps: every drone finishes its 480-step episode (T = 1.5 s and the 0.5 s rest at 240 Hz)
+    out = _example("sb3_ppo")(["--num-envs", "4", "--timesteps", "2048", "--n-steps", "64", "--duration", "1.5",
+                               "--episodes", "2", "--oracle-episodes", "1"])
+    assert out["timesteps"] == 2048
+    evaluation = out["evaluation"]
+    assert set(evaluation["closed_loop"]) == {"nominal", "sb3-ppo"} and set(evaluation["open_loop"]) == {"oracle"}
+    # the oracle's schedule is the best of its family on its draws: better than never opening (the folded drone)
+    assert evaluation["open_loop"]["oracle"]["episode_return"]["mean"] > \
+        evaluation["closed_loop"]["nominal"]["episode_return"]["mean"]
+    text = capsys.readouterr().out
+    assert "v_B - v_E" in text and "over the last 4 episodes" in text and "oracle" in text
+
+
+def test_custom_reward(capsys):
+    out = _example("custom_reward")(["--duration", "2.0", "--episodes", "2", "--action-rate", "2.0"])
+    paper, calm, sparse = "paper", "calm (action_rate 2)", "paper, sparse"
+    # one switch 0 -> 1 at B costs the action-rate weight once: 0.275 (paper), 2.0 (calm)
+    assert out[(paper, "open after B")]["action_rate"] == pytest.approx(-0.275, abs=1e-6)
+    assert out[(calm, "open after B")]["action_rate"] == pytest.approx(-2.0, abs=1e-6)
+    # flapping: the same switches under both weights, so the penalties scale by 2.0 / 0.275
+    flaps = out[(paper, "flapping after B")]["action_rate"]
+    assert flaps < -1.0 and out[(calm, "flapping after B")]["action_rate"] == pytest.approx(flaps * 2.0 / 0.275)
+    for behaviour in ("folded", "open after B", "flapping after B"):
+        # the weights change only their own term; sparse pays the same sums as dense (to float32 rounding)
+        assert out[(calm, behaviour)]["speed_decrease"] == out[(paper, behaviour)]["speed_decrease"]
+        assert out[(sparse, behaviour)]["return"] == pytest.approx(out[(paper, behaviour)]["return"], abs=1e-3)
+    assert "episode return R" in capsys.readouterr().out
+
+
+def test_config_yaml_is_a_flight_config():
+    from flysquirrel.config import FlightConfig
+    from flysquirrel.config.files import flight_config_from_file
+
+    flight = flight_config_from_file(EXAMPLES / "config.yaml")
+    assert flight.servo.rate_limit_deg_s == 420.0 and flight.vehicle.mass_kg == 0.66
+    assert flight.sim.integrator == "rk4" and flight.sim.substeps == 4
+    assert flight.wing == FlightConfig().wing and flight.aero == FlightConfig().aero  # the rest: defaults
+
+
+def test_readme_clients_block_runs_as_written(capsys):
+    pytest.importorskip("stable_baselines3")
+    text = (ROOT / "README.md").read_text()
+    section = text.split("\n## With gymnasium, stable-baselines3 and Minari\n", 1)[1].split("\n## ", 1)[0]
+    (block,) = re.findall(r"```python\n(.*?)```", section, flags=re.S)
+    scope: dict = {}
+    exec(compile(block, "README.md: With gymnasium, stable-baselines3 and Minari", "exec"), scope)
+    assert scope["model"].num_timesteps == 8192 and scope["venv"].num_envs == 256
+    assert scope["info"]["flysquirrel"]["decreased_velocity"] > 0.0  # the folded drone slows down
+    assert scope["info"]["episode"]["l"] == scope["env"].unwrapped.vec.model.num_steps[0].item()
