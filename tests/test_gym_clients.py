@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import flysquirrel  # noqa: F401  (registers FlySquirrel-v0)
+from flysquirrel.env import STATE_DIM, STATE_NAMES
 from flysquirrel.gym import INFO_KEY
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -87,12 +88,16 @@ def test_sync_vector_env_passes_the_vector_wrappers():
     env = NormalizeObservation(RecordEpisodeStatistics(
         gym.make_vec("FlySquirrel-v0", num_envs=2, vectorization_mode="sync", durations_s=(2.0,))))
     obs, _ = env.reset(seed=0)
+    seen = [obs]
     for _ in range(10_000):
         obs, _, _, _, info = env.step(np.zeros((2, 1), np.float32))
+        seen.append(obs)
         if "episode" in info:
             break
     assert info["_episode"].all() and info["_flysquirrel"].all() and (info[INFO_KEY]["v_B"] > 1.0).all()
-    assert np.abs(obs).max() < 20.0  # normalized (raw velocities are m/s, the running mean is removed)
+    # s_t's gravity_b_z: about 0.9 raw (the drone nearly level, obs_rms.mean), about 0 once normalized
+    g = 2 * STATE_DIM + STATE_NAMES.index("gravity_b_z")
+    assert env.obs_rms.mean[g] > 0.8 and abs(np.stack(seen)[..., g].mean()) < 0.2
 
 
 def test_json_kwargs_are_the_config_types():
