@@ -187,14 +187,18 @@ def test_a_raw_pickle_as_checkpoint(tmp_path, marker, capsys):
     assert not marker.exists()
 
 
-def test_training_checkpoints_load_with_weights_only(tmp_path):
-    """What `train` writes reads back with weights_only=True and the allow-list, and resumes."""
+@pytest.mark.parametrize("task", ["paper", "generalist"])
+def test_training_checkpoints_load_with_weights_only(tmp_path, task):
+    """What `train` writes reads back with weights_only=True and the allow-list (which names every class in
+    it: a new state dataclass of the env goes into learn/train.py CHECKPOINT_TYPES), and resumes."""
     out = tmp_path / "run"
-    argv = ["train", "--preset", "smoke", "--mode", "naive", "--out", str(out), "--no-progress",
+    argv = ["train", "--preset", "smoke", "--task", task, "--mode", "naive", "--out", str(out), "--no-progress",
             "--iterations", "2", "--save-interval", "1", "--eval-every", "0"]
     assert main(argv) == 0
-    from flysquirrel.learn.train import read_checkpoint
+    from flysquirrel.learn.train import CHECKPOINT_TYPES, read_checkpoint
 
+    allowed = {f"{t.__module__}.{t.__qualname__}" for t in CHECKPOINT_TYPES}
+    assert set(torch.serialization.get_unsafe_globals_in_checkpoint(out / "checkpoint.pt")) <= allowed
     assert read_checkpoint(out / "checkpoint.pt")["iteration"] == 2
     assert main([*argv[:-6], "--iterations", "3", "--save-interval", "1", "--eval-every", "0", "--resume"]) == 2
     assert main([*argv, "--resume"]) == 0
