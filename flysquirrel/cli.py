@@ -240,6 +240,8 @@ def _one_line(box: str, cmd: Command) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or os.environ.get("FLYSQUIRREL_DEBUG", "") not in ("", "0")
+    argv = [a for a in argv if a != "--debug"]  # a flag of every command, anywhere on the line
     if not argv:
         names = ", ".join(sorted({c.path[0] for c in COMMANDS}))
         return _fail(f"missing command ({names}); see `{PROG} --help`")
@@ -249,10 +251,6 @@ def main(argv: list[str] | None = None) -> int:
     if argv[0] == "--version":
         print(f"{PROG} {version()}")
         return 0
-    debug = "--debug" in argv or os.environ.get("FLYSQUIRREL_DEBUG", "") not in ("", "0")
-    argv = [a for a in argv if a != "--debug"]
-    if not argv:
-        return _fail(f"missing command; see `{PROG} --help`")
     cmd, rest, error = _find(argv)
     if cmd is None:
         return 0 if error == "" else _fail(error)

@@ -317,6 +317,8 @@ def test_exit_codes_in_real_processes(tmp_path):
     assert "vehicle.inertia_kg_m2" in err and "control.*_gains" in err
     debug = _cli(*argv, env={"FLYSQUIRREL_DEBUG": "1"})
     assert debug.returncode == 1 and "Traceback" in debug.stderr and "SimulationError" in debug.stderr
+    flag = _cli("--debug", "fly", "--no-plot", "--out", str(tmp_path / "a"), "--vehicle.mass-kg", "nan")
+    assert flag.returncode == 1 and "Traceback" in flag.stderr and "ConfigError: vehicle.mass_kg" in flag.stderr
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 
