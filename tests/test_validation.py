@@ -334,3 +334,16 @@ def test_nonfinite_state_names_the_quantity_env_and_step():
     expected = r"vehicle\.\w+ is not finite in env 2 at control step 2 \(non-finite env ids \[2\]\)"
     with pytest.raises(SimulationError, match=expected):
         env.step(torch.zeros(3))
+
+
+@pytest.mark.parametrize("content", [b"\xff\xfe not utf-8", b"[1, 2]", b"{not json"])
+def test_reproduce_refuses_a_run_folder_with_a_broken_record(tmp_path, capsys, monkeypatch, content):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "config.json").write_bytes(content)
+    (tmp_path / "run" / ".keep").write_text("")
+    before = _files(tmp_path)
+    assert main(["reproduce", "--preset", "smoke", "--out", "run"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "run/config.json: not a run's JSON config" in err, err
+    assert _files(tmp_path) - before <= {".run.lock"}  # the lock file beside the folder, nothing in it

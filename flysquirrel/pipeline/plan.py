@@ -129,8 +129,11 @@ def check_folder(out: Path, config: dict, *, force: bool) -> None:
     if cfg_path.exists():
         try:
             saved = json.loads(cfg_path.read_text())
-        except json.JSONDecodeError:
-            raise DataError(f"{cfg_path}: not JSON; pass --force to replace the run or pick another --out") from None
+        except ValueError:  # not JSON, not UTF-8
+            saved = None
+        if not isinstance(saved, dict):
+            raise DataError(f"{cfg_path}: not a run's JSON config; pass --force to replace the run or pick another "
+                            "--out")
         if saved != config:
             diff = sorted(k for k in set(saved) | set(config) if saved.get(k) != config.get(k))
             raise ConfigError(
@@ -140,7 +143,7 @@ def check_folder(out: Path, config: dict, *, force: bool) -> None:
     if res_path.exists():
         try:
             schema = json.loads(res_path.read_text()).get("schema")
-        except (json.JSONDecodeError, AttributeError):
+        except (ValueError, AttributeError):  # not JSON, not UTF-8, not a mapping
             schema = None
         if schema != SCHEMA:
             raise DataError(
