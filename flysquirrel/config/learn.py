@@ -12,7 +12,7 @@ from typing import Annotated, Literal
 import tyro
 
 from flysquirrel import paper
-from flysquirrel.config.ranges import check_ranges
+from flysquirrel.config.ranges import RANGES, check_ranges
 from flysquirrel.errors import ConfigError
 
 
@@ -214,8 +214,10 @@ class TrainConfig:
             raise ConfigError(f"unknown mode {self.mode!r}; use --mode residual or --mode naive")
         if self.task not in TASKS:
             raise ConfigError(f"unknown task {self.task!r}; use --task paper or --task generalist")
-        if not 0.5 <= self.duration_s <= 5.0:
-            raise ConfigError(f"duration {self.duration_s} s is outside 0.5..5 s; the paper's are 2.0, 2.3, 2.6")
+        lo, hi, _ = RANGES["TrainConfig.duration_s"]
+        if not lo <= self.duration_s <= hi:
+            raise ConfigError(f"duration {self.duration_s} s is outside {lo:g}..{hi:g} s; the paper's are 2.0, 2.3, "
+                              "2.6")
         if (self.c_aux is None and round(self.duration_s, 3) not in paper.C_AUX and self.mode == "residual"
                 and self.task == "paper"):
             raise ConfigError(

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 from flysquirrel import paper
 from flysquirrel.config.flight import TrajectoryConfig
-from flysquirrel.config.ranges import check_ranges
+from flysquirrel.config.ranges import RANGES, check_ranges
 from flysquirrel.errors import ConfigError
 
 REWARD_FORMS = ("dense", "sparse")
@@ -73,14 +73,9 @@ class ManeuverConfig:
         for name in ("duration_steps", "decel_pitch_steps"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"maneuvers.{name} must be >= 1, got {getattr(self, name)}")
-        ranges = {
-            "duration_range_s": (0.5, 5.0),
-            "decel_pitch_range_deg": (1.0, 88.0),
-            "mass_scale_range": (0.1, 10.0),
-            "servo_rate_scale_range": (0.05, 20.0),
-        }
-        for name, (lo_ok, hi_ok) in ranges.items():
+        for name in ("duration_range_s", "decel_pitch_range_deg", "mass_scale_range", "servo_rate_scale_range"):
             lo, hi = getattr(self, name)
+            lo_ok, hi_ok, _ = RANGES[f"ManeuverConfig.{name}"]
             if not (lo_ok <= lo <= hi <= hi_ok):
                 raise ConfigError(f"maneuvers.{name} must satisfy {lo_ok} <= lo <= hi <= {hi_ok}, got {(lo, hi)}")
         if not (self.gust_peak_max_m_s >= 0 and math.isfinite(self.gust_peak_max_m_s)):
