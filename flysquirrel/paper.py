@@ -21,6 +21,10 @@ DEMO_FLIGHTS_PER_DURATION = 3
 DEMO_COPIES = 100
 """Noisy copies per demonstration flight (§III-B): 9 + 900 = 909 trajectories."""
 
+HISTORY = 3
+"""States per observation: s_{t-2}, s_{t-1}, s_t (paper §III-B). The default of EnvConfig.history; code reads a
+run's own from its env (`env.history`) or its policy file."""
+
 REWARD_SPEED_AT_B = 5.0
 """Weight of v_B in the reward (§III-B: 5 v_B + 10 |v_B - v_E| - 0.275 sum |a_t - a_{t-1}|)."""
 REWARD_SPEED_DECREASE = 10.0

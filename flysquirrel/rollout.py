@@ -181,7 +181,7 @@ def policy_wings(policy, env: FlySquirrelVecEnv) -> WingController:
 
     The policy sees its own previous actions (a_{t-1} is part of s_t), as at deployment.
     """
-    history = env.cfg.history
+    history = env.history
 
     def ctrl(obs: Tensor, step: Tensor) -> Tensor:
         with torch.inference_mode():

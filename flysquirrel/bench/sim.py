@@ -26,10 +26,10 @@ MALLOC_TUNING = {
 
 
 def sim_worker(num_envs: int, substeps: int, mode: str, *, seconds: float, threads: int, device: str,
-               env: dict | None = None, prefix: Sequence[str] = ()) -> dict:
+               env: dict | None = None, prefix: Sequence[str] = (), task: str = "brake") -> dict:
     """One worker process: `prefix` (e.g. ("taskset", "-c", "0")) + python -m flysquirrel.bench.sim_worker."""
     cmd = [*prefix, sys.executable, "-m", "flysquirrel.bench.sim_worker", str(num_envs), str(substeps), mode,
-           str(seconds), str(threads), device]
+           str(seconds), str(threads), device, task]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if proc.returncode != 0:
         tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
@@ -39,8 +39,9 @@ def sim_worker(num_envs: int, substeps: int, mode: str, *, seconds: float, threa
 
 def bench_sim(*, num_envs: Sequence[int], substeps: Sequence[int], modes: Sequence[str], seconds: float,
               threads: int = 1, device: str = "cpu", malloc_tuning: bool = False,
-              on_row: Callable[[dict], None] | None = None) -> list[dict]:
-    """One row per (mode, substeps, N), in that order; `on_row` sees each as it comes."""
+              on_row: Callable[[dict], None] | None = None, task: str = "brake") -> list[dict]:
+    """One row per (mode, substeps, N), in that order; `on_row` sees each as it comes. task="family": the
+    maneuver family's step (per-env vehicle parameters), each row beside the paper task's ("brake")."""
     if threads < 1 or seconds <= 0:
         raise ConfigError("--threads must be >= 1 and --seconds > 0")
     env = {**os.environ, **(MALLOC_TUNING if malloc_tuning else {})}
@@ -48,8 +49,9 @@ def bench_sim(*, num_envs: Sequence[int], substeps: Sequence[int], modes: Sequen
     for mode in modes:
         for k in substeps:
             for n in num_envs:
-                row = sim_worker(n, k, mode, seconds=seconds, threads=threads, device=device, env=env)
-                rows.append(row)
-                if on_row is not None:
-                    on_row(row)
+                for t in ("brake", "family") if task == "family" else (task,):
+                    row = sim_worker(n, k, mode, seconds=seconds, threads=threads, device=device, env=env, task=t)
+                    rows.append(row)
+                    if on_row is not None:
+                        on_row(row)
     return rows

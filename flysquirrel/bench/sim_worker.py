@@ -1,9 +1,11 @@
 """Worker of `flysquirrel bench sim` (`bench.sim`): one configuration in its own process, prints one JSON line.
 
-usage: python -m flysquirrel.bench.sim_worker N SUBSTEPS eager|compiled SECONDS THREADS DEVICE
+usage: python -m flysquirrel.bench.sim_worker N SUBSTEPS eager|compiled SECONDS THREADS DEVICE [brake|family]
 
 The step is `build_step_fn(model, compile=...)` of the default flight model, as the env uses it, from
 a perturbed start (moving, tilted, wings half open) so that the aero and the clipping are exercised.
+Task family: the maneuver family's bank (91 references, drawn per env) and per-env masses and servo rates
+(sim.params.VehicleParams), an input of the same step, as the family's env flies it.
 Throughput is measured in windows of ~0.2 s; on a shared machine the median window is the typical
 speed, the best window the least disturbed one, and the CPU-time rate (env-steps per second of
 process CPU time, user + system) the one that other processes' time slices do not dilute. Peak
@@ -24,6 +26,7 @@ _WINDOW_S = 0.2
 
 def main() -> None:
     n, substeps, mode, seconds, threads, device = sys.argv[1:7]
+    task = sys.argv[7] if len(sys.argv) > 7 else "brake"
     n, substeps, seconds, threads = int(n), int(substeps), float(seconds), int(threads)
     import torch
 
@@ -33,9 +36,21 @@ def main() -> None:
 
     torch.set_num_threads(threads)
     cfg = FlightConfig(sim=SimConfig(substeps=substeps, device=device))
-    model = FlightModel.build(cfg, (2.0,), device=device)
     gen = torch.Generator(device=device).manual_seed(0)
-    fs = FlightState.initial(model, torch.zeros(n, dtype=torch.long, device=device))
+    extra = ()  # the step's per-env vehicle parameters (the family's)
+    if task == "family":
+        from flysquirrel.config import ManeuverConfig
+        from flysquirrel.sim.params import VehicleParams
+        from flysquirrel.tasks.family import maneuver_model
+
+        model = maneuver_model(cfg, ManeuverConfig(), device=device)
+        ref_idx = torch.randint(0, len(model.times), (n,), device=device, generator=gen)
+        u = torch.rand(n, 2, device=device, generator=gen)
+        extra = (VehicleParams.scaled(model.dyn, 0.9 + 0.2 * u[:, 0], 0.7 + 0.6 * u[:, 1]),)
+    else:
+        model = FlightModel.build(cfg, (2.0,), device=device)
+        ref_idx = torch.zeros(n, dtype=torch.long, device=device)
+    fs = FlightState.initial(model, ref_idx)
     v = fs.vehicle
     vehicle = v.replace(
         vel_w=component_major(torch.randn(n, 3, device=device, generator=gen)),
@@ -54,7 +69,7 @@ def main() -> None:
 
     t0 = time.perf_counter()
     for _ in range(3):  # warm-up (and compilation)
-        fs, _, _ = step(fs, wing, coef, wind)
+        fs, _, _ = step(fs, wing, coef, wind, *extra)
     sync()
     warmup_s = time.perf_counter() - t0
 
@@ -64,7 +79,7 @@ def main() -> None:
         steps, w0, c0 = 0, time.perf_counter(), time.process_time()
         while time.perf_counter() - w0 < _WINDOW_S:
             for _ in range(chunk):
-                fs, _, _ = step(fs, wing, coef, wind)
+                fs, _, _ = step(fs, wing, coef, wind, *extra)
             fs.step.zero_()  # stay inside the reference, as an env's reset does
             steps += chunk
         sync()
@@ -76,6 +91,7 @@ def main() -> None:
     print(
         json.dumps(
             {
+                "task": task,
                 "num_envs": n,
                 "substeps": substeps,
                 "mode": mode,

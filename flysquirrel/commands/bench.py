@@ -32,6 +32,9 @@ class BenchSimArgs:
     """torch intra-op threads."""
     device: str = "cpu"
     """torch device."""
+    task: Literal["brake", "family"] = "brake"
+    """'brake': the paper task's step; 'family': the maneuver family's (91 references, per-env mass and servo
+    rate as step inputs), each row beside the paper task's."""
     malloc_tuning: bool = False
     """Run the workers with the glibc malloc settings of `bench.sim.MALLOC_TUNING` (on the 2-core CPU: no
     effect beyond the machine's noise; README, Speed)."""
@@ -136,13 +139,14 @@ def run_sim(args: BenchSimArgs) -> int:
 
     def show(row: dict) -> None:
         if not args.json:
-            print(f"{row['mode']:9s} N={row['num_envs']:5d} substeps={row['substeps']}: "
+            print(f"{row['task']:6s} {row['mode']:9s} N={row['num_envs']:5d} substeps={row['substeps']}: "
                   f"{row['env_steps_per_s']:>12,.0f} env-steps/s (best {row['env_steps_per_s_best']:>12,.0f}; "
                   f"{row['step_us']:8.1f} us/step), peak RSS {row['peak_mem_mb']:.0f} MB, "
                   f"warm-up {row['warmup_s']:.1f} s", flush=True)
 
     rows = bench_sim(num_envs=args.num_envs, substeps=args.substeps, modes=args.modes, seconds=args.seconds,
-                     threads=args.threads, device=args.device, malloc_tuning=args.malloc_tuning, on_row=show)
+                     threads=args.threads, device=args.device, malloc_tuning=args.malloc_tuning, on_row=show,
+                     task=args.task)
     if args.json:
         print(json.dumps({"results": rows}, indent=2))
     return 0

@@ -1,6 +1,7 @@
-"""`flysquirrel train`: residual (or naive) PPO for one reference duration (paper §III-B; SPEC §7), or with
-`--task generalist` one policy for the maneuver family (issue 12 item 6; docs/generalist.md): residual PPO, or
-with `--method trigger` the event-triggered controller fitted by direct search (learn/trigger.py)."""
+"""`flysquirrel train`: residual (or naive) PPO for one reference duration (paper §III-B; SPEC §7; `--task brake`,
+the default), or with `--task family` (earlier: `--task generalist`) one policy for the maneuver family (issue 12
+item 6; docs/generalist.md): residual PPO, or with `--method trigger` the event-triggered controller fitted by
+direct search (learn/trigger.py)."""
 
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ class TrainArgs:
     """Where every PPO setting below starts (flags override it): 'paper' (4096 envs, 12-step rollouts,
     minibatch 8192: a GPU), 'default' (this 2-core CPU, ~1 min), 'smoke' (seconds, for tests)."""
     out: Path | None = None
-    """Run folder (default runs/train/<mode>-T<duration>, or runs/train/<mode>-generalist)."""
+    """Run folder (default runs/train/<mode>-T<duration>, or runs/train/<mode>-<task> for the family)."""
     resume: bool = False
     """Continue from the run folder's last checkpoint (same flags); ends where an uninterrupted run would."""
     force: bool = False
@@ -39,7 +40,7 @@ class TrainArgs:
     config: Path | None = None
     """YAML/JSON file with any subset of the flight config's fields; flags override it."""
     method: Literal["ppo", "trigger"] = "ppo"
-    """--task generalist only: 'ppo' (residual PPO on the base, the flags above) or 'trigger' (an opening threshold
+    """--task family only: 'ppo' (residual PPO on the base, the flags above) or 'trigger' (an opening threshold
     on t - t_B learned from the reference and the measured state by CMA-ES on exact returns, --trigger.*; no base;
     docs/generalist.md)."""
     trigger: TriggerConfig = field(default_factory=TriggerConfig)
@@ -67,14 +68,14 @@ def run(args: TrainArgs) -> int:
     if args.method == "trigger":
         return _run_trigger(args)
     if cfg.mode == "residual" and args.base is None:
-        extra = "; or --method trigger, which needs no base" if cfg.task == "generalist" else ""
+        extra = "; or --method trigger, which needs no base" if cfg.task_name == "family" else ""
         raise ConfigError(f"--mode residual needs --base PATH (a model.pt from `flysquirrel pretrain`){extra}")
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError(f"--device {cfg.device}: CUDA is not available here; use --device cpu")
     base = args.base if cfg.mode == "residual" else None
     if base is not None:
         load_base_policy(base)  # a wrong file fails here, before the run folder is touched
-    name = f"{cfg.mode}-T{cfg.duration_s:.2f}" if cfg.task == "paper" else f"{cfg.mode}-{cfg.task}"
+    name = f"{cfg.mode}-T{cfg.duration_s:.2f}" if cfg.task_name == "brake" else f"{cfg.mode}-{cfg.task}"
     out = Path(args.out) if args.out is not None else Path("runs/train") / name
     if int(os.environ.get("RANK", "0")) == 0:  # under torchrun only rank 0 prepares and writes the folder
         prepare_run_folder(out, resume=args.resume, force=args.force)
@@ -83,7 +84,7 @@ def run(args: TrainArgs) -> int:
     result = train(cfg, out=out, base_path=base, resume=args.resume, progress=args.progress, flight=args.flight)
     last = result.last
     print(
-        f"train: {cfg.mode} {f'T = {cfg.duration_s} s' if cfg.task == 'paper' else 'generalist'}, "
+        f"train: {cfg.mode} {f'T = {cfg.duration_s} s' if cfg.task_name == 'brake' else 'maneuver family'}, "
         f"{result.iterations} iterations in {result.wall_s:.0f} s; "
         f"last v_B {last.get('v_B', float('nan')):.3f}, v_E {last.get('v_E', float('nan')):.3f}, "
         f"v_B - v_E {last.get('decreased_velocity', float('nan')):.3f} m/s -> {out / 'policy.pt'}"
@@ -99,8 +100,8 @@ def _run_trigger(args: TrainArgs) -> int:
     from flysquirrel.learn.train import prepare_run_folder
     from flysquirrel.learn.trigger import train_trigger
 
-    if args.train.task != "generalist":
-        raise ConfigError("--method trigger is the generalist's (the maneuver family); add --task generalist")
+    if args.train.task_name != "family":
+        raise ConfigError("--method trigger is the maneuver family's; add --task family (earlier: --task generalist)")
     if args.resume:
         raise ConfigError("--method trigger has no checkpoints to resume (a fit takes minutes); drop --resume")
     out = Path(args.out) if args.out is not None else Path("runs/train/trigger-generalist")

@@ -7,6 +7,7 @@
     presets.py  the sizes of a run (PRESETS): one table for pretrain, train, evaluate and reproduce
 """
 
+from flysquirrel.config import seeds  # noqa: F401  (config.seeds: the named seed streams)
 from flysquirrel.config.demos import (
     DIFF_METHODS,
     AugmentConfig,

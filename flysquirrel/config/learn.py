@@ -119,7 +119,10 @@ class PretrainConfig:
             )
 
 
-TASKS = ("paper", "generalist")
+TASKS = ("brake", "family")
+"""The task names (flysquirrel/tasks: brake.py the paper's, family.py the maneuver family's)."""
+OLD_TASK_NAMES = {"paper": "brake", "generalist": "family"}
+"""Earlier spellings of the task names, still accepted (`TrainConfig.task_name` maps them)."""
 GENERALIST_C_AUX = 1.0
 """The generalist's residual scale: the paper's largest (2.6 s), so the residual can override the base anywhere
 (the base was cloned from 2.0-2.6 s, +70 deg flights only)."""
@@ -132,10 +135,11 @@ class TrainConfig:
 
     mode: str = "residual"
     """'residual' (PPO on top of the frozen base) or 'naive' (PPO alone, a = sigmoid(a_aux))."""
-    task: Literal["paper", "generalist"] = "paper"
-    """'paper': the reference of duration_s (one policy per duration). 'generalist': one policy for the maneuver
-    family of config.task.ManeuverConfig (T 1.8-3.0 s, peak pitch 50-80 deg, braking gusts, mass +-10 %, servo
-    speed +-30 %; docs/generalist.md), validated on a fixed set of maneuver draws; duration_s is not used."""
+    task: Literal["brake", "family", "paper", "generalist"] = "brake"
+    """'brake': the paper's task, the reference of duration_s (one policy per duration). 'family': one policy for
+    the maneuver family of config.task.ManeuverConfig (T 1.8-3.0 s, peak pitch 50-80 deg, braking gusts, mass
+    +-10 %, servo speed +-30 %; docs/generalist.md), validated on a fixed set of maneuver draws; duration_s is not used.
+    The earlier spellings 'paper' and 'generalist' are accepted (OLD_TASK_NAMES)."""
     duration_s: Annotated[float, tyro.conf.arg(aliases=("--duration",))] = 2.3
     """Reference duration T, s (one policy per duration, as the paper); flag --duration as everywhere."""
     num_envs: int = 4096
@@ -209,12 +213,12 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.mode not in ("residual", "naive"):
             raise ConfigError(f"unknown mode {self.mode!r}; use --mode residual or --mode naive")
-        if self.task not in TASKS:
-            raise ConfigError(f"unknown task {self.task!r}; use --task paper or --task generalist")
+        if self.task_name not in TASKS:
+            raise ConfigError(f"unknown task {self.task!r}; use --task brake or --task family")
         if not 0.5 <= self.duration_s <= 5.0:
             raise ConfigError(f"duration {self.duration_s} s is outside 0.5..5 s; the paper's are 2.0, 2.3, 2.6")
         if (self.c_aux is None and round(self.duration_s, 3) not in paper.C_AUX and self.mode == "residual"
-                and self.task == "paper"):
+                and self.task_name == "brake"):
             raise ConfigError(
                 f"duration {self.duration_s} s has no paper c_aux (2.0, 2.3, 2.6 have); pass --c-aux VALUE"
             )
@@ -235,10 +239,15 @@ class TrainConfig:
             raise ConfigError(f"need 0 < gamma <= 1 and 0 <= lam <= 1, got {self.gamma}, {self.lam}")
 
     @property
+    def task_name(self) -> str:
+        """The task's name, 'brake' or 'family', whichever spelling `task` has."""
+        return OLD_TASK_NAMES.get(self.task, self.task)
+
+    @property
     def resolved_c_aux(self) -> float:
         if self.c_aux is not None:
             return self.c_aux
-        if self.task == "generalist":
+        if self.task_name == "family":
             return GENERALIST_C_AUX
         return paper.C_AUX.get(round(self.duration_s, 3), 0.75)
 

@@ -65,7 +65,7 @@ class ManeuverConfig:
     """Servo rate limit x U(lo, hi) (the delay is unchanged)."""
     observe_reference: bool = True
     """Append the maneuver's reference to each state s_t: t - t_B (s), T (s), peak pitch (rad)
-    (env.MANEUVER_NAMES). The drone knows its own reference; the disturbances stay unobserved."""
+    (tasks.family.MANEUVER_NAMES). The drone knows its own reference; the disturbances stay unobserved."""
 
     def __post_init__(self) -> None:
         for name in ("duration_steps", "decel_pitch_steps"):
@@ -119,7 +119,7 @@ class EnvConfig:
     """1-cosine gusts along x world during the deceleration, peak in m/s (< 0: head wind, > 0: tail wind):
     w_x(t) = A/2 (1 - cos(2 pi (t - t_B) / (t_D - t_B))) for t_B <= t <= t_D, else 0, on top of wind_w.
     Empty: none. With G values, env i gets gust_peak_m_s[i // (num_envs / G)] (blocks of envs)."""
-    history: int = 3
+    history: int = paper.HISTORY
     """States the policy sees: (s_{t-2}, s_{t-1}, s_t) for 3 (paper)."""
     max_episode_steps: int | None = None
     """Optional time-out shorter than the reference (sets `truncated`); None = the reference's end."""

@@ -50,9 +50,9 @@ from torch import Tensor
 
 from flysquirrel import paper
 from flysquirrel.config import PretrainConfig, RewardConfig
-from flysquirrel.env import HISTORY, STATE_DIM, STATE_NAMES
 from flysquirrel.errors import ConfigError, DataError
 from flysquirrel.io import write_bytes
+from flysquirrel.tasks.brake import STATE_DIM, STATE_NAMES
 
 SCHEMA = "flysquirrel.demos/2"
 OLD_SCHEMAS = ("flysquirrel.demos/1",)
@@ -188,7 +188,7 @@ def write_demos(
         "env_name": ENV_NAME,
         "type": ROBOMIMIC_GYM_TYPE,
         # EnvConfig fields: FlySquirrelEnv(EnvConfig(num_envs=1, durations_s=..., history=..., reward=...))
-        "env_kwargs": {"durations_s": durations, "history": HISTORY, "reward": dataclasses.asdict(reward)},
+        "env_kwargs": {"durations_s": durations, "history": paper.HISTORY, "reward": dataclasses.asdict(reward)},
     }
     buffer = io.BytesIO()
     with h5py.File(buffer, "w") as f:
@@ -243,7 +243,7 @@ class WindowDataset:
     """All windows of a demo file; window i belongs to flight flights[flight_index[i]]."""
 
     windows: Tensor
-    """(W, HISTORY, 12) float32 raw states (s_{t-2}, s_{t-1}, s_t)."""
+    """(W, history, 12) float32 raw states (s_{t-2}, s_{t-1}, s_t for the paper's history 3)."""
     actions: Tensor
     """(W,) float32 a_t in [0, 1]."""
     flight_index: Tensor
@@ -424,10 +424,10 @@ def _checked(path: Path, key: str, g: h5py.Group, n: int) -> tuple[np.ndarray, n
     return state, action
 
 
-def history_windows(states: np.ndarray) -> np.ndarray:
-    """(K, 12) -> (K, HISTORY, 12): window t = (s_{t-2}, s_{t-1}, s_t) with s_0 repeated for t < 2."""
+def history_windows(states: np.ndarray, history: int = paper.HISTORY) -> np.ndarray:
+    """(K, 12) -> (K, H, 12): window t = (s_{t-H+1}, ..., s_t) with s_0 repeated for t < H - 1 (H = history)."""
     t = np.arange(states.shape[0])
-    idx = np.maximum(t[:, None] - np.arange(HISTORY - 1, -1, -1)[None, :], 0)  # (K, HISTORY)
+    idx = np.maximum(t[:, None] - np.arange(history - 1, -1, -1)[None, :], 0)  # (K, H)
     return states[idx]
 
 

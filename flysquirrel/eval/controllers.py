@@ -50,6 +50,10 @@ def policy_factory(policy) -> Factory:
                 f"this policy reads {need} values per state but the env gives {env.state_dim}: a policy of the "
                 "maneuver family (`train --task generalist`) flies with `flysquirrel experiment generalist --policy "
                 "FILE`, a paper policy on one reference duration")
+        history = getattr(policy, "history", None)
+        if history is not None and int(history) != env.history:
+            raise DataError(f"this policy reads {history} states per observation but the env stacks {env.history} "
+                            f"(EnvConfig.history): fly it in an env with history={history}")
         return policy_wings(policy, env)
 
     return make

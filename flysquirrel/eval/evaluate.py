@@ -48,6 +48,7 @@ class BlockEnv:
     def __init__(self, env: FlySquirrelVecEnv, lo: int, hi: int) -> None:
         self.num_envs, self.device, self.dtype = hi - lo, env.device, env.dtype
         self.model, self.cfg, self.flight, self.state_dim = env.model, env.cfg, env.flight, env.state_dim
+        self.history = env.history
         self._env, self._rows = env, slice(lo, hi)
 
     @property

@@ -38,7 +38,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from flysquirrel.config import EnvConfig, FlightConfig, ManeuverConfig, RewardConfig, TrajectoryConfig
+from flysquirrel.config import EnvConfig, FlightConfig, ManeuverConfig, RewardConfig, TrajectoryConfig, seeds
 from flysquirrel.env import FlySquirrelVecEnv
 from flysquirrel.errors import ConfigError
 from flysquirrel.rollout import NEVER, fly_episode, fly_relative, schedule_wings, stats
@@ -143,8 +143,9 @@ def refine_cmaes(duration_s: float, start: dict, *, episodes: int = 64, seed: in
         return np.where(t < t_close, a, 0.0)
 
     x0 = [start["open_step"] * dt, 0.01, 1.0, t_close0]
-    es = cma.CMAEvolutionStrategy(x0, 0.05, {"popsize": popsize, "maxiter": generations, "seed": seed + 1,
-                                             "verbose": -9, "bounds": [[0, 1e-3, 0, 0], [k * dt, 0.5, 1, k * dt]]})
+    es = cma.CMAEvolutionStrategy(x0, 0.05, {"popsize": popsize, "maxiter": generations,
+                                             "seed": seeds.stream(seed, seeds.CMA), "verbose": -9,
+                                             "bounds": [[0, 1e-3, 0, 0], [k * dt, 0.5, 1, k * dt]]})
     best_x, best_r = np.asarray(x0), -np.inf
     while not es.stop():
         xs = es.ask()
@@ -169,7 +170,7 @@ def maneuver_draws(env_cfg: EnvConfig, *, seed: int, flight: FlightConfig) -> di
     """The E = env_cfg.num_envs maneuvers the seed draws (what every block of a family flight meets)."""
     env = FlySquirrelVecEnv(env_cfg, flight, seed=seed)
     env.reset(seed=seed)
-    m, refs = env.maneuver, env.maneuvers.references
+    m, refs = env.maneuver, env.cfg.maneuvers.references
     idx = m.ref_idx.tolist()
     return {"duration_s": [refs[i][0] for i in idx], "decel_pitch_deg": [refs[i][1] for i in idx],
             "mass_scale": m.mass_scale.tolist(), "servo_rate_scale": m.servo_rate_scale.tolist(),

@@ -32,7 +32,7 @@ from collections.abc import Callable, Mapping
 import numpy as np
 import torch
 
-from flysquirrel.config import EnvConfig, FlightConfig, ManeuverConfig, TrajectoryConfig
+from flysquirrel.config import EnvConfig, FlightConfig, ManeuverConfig, TrajectoryConfig, seeds
 from flysquirrel.env import STATE_DIM, FlySquirrelVecEnv
 from flysquirrel.errors import ConfigError
 from flysquirrel.eval.controllers import Factory, policy_factory
@@ -41,8 +41,8 @@ from flysquirrel.eval.oracle import search_family
 from flysquirrel.experiments import cell, check_episodes, make_table
 from flysquirrel.rollout import NEVER, EpisodeMetrics, fly_episode, paired_stats, relative_wings, stats
 
-TEST_SEED_OFFSET = 20_000
-"""The test maneuvers are seeded by seed + this (training: seed, validation: seed + 10000)."""
+TEST_SEED_OFFSET = seeds.TEST
+"""The test maneuvers are seeded by seed + this (config/seeds.py; training: seed, validation: seed + 10000)."""
 ROWS = ("nominal", "open", "after-b", "best fixed", "base", "generalist", "oracle")
 """The table's built-in rows, in order (base only when the policy has one); further policies follow."""
 COLUMNS = ("controller", "R", "R − nominal", "se(R − nominal)", "R − best fixed", "se(R − best fixed)",
@@ -52,7 +52,7 @@ COLUMNS = ("controller", "R", "R − nominal", "se(R − nominal)", "R − best 
 
 class StatePrefix:
     """Flies a policy that reads the first `state_dim` values of each state (the base, a paper policy: 12) in an
-    env whose states carry more (the maneuver's reference appended, env.MANEUVER_NAMES)."""
+    env whose states carry more (the maneuver's reference appended, tasks.family.MANEUVER_NAMES)."""
 
     state_dim = None
     """Any env state of at least `prefix` values (eval.controllers.policy_factory's check)."""

@@ -30,7 +30,6 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from flysquirrel.env import HISTORY, STATE_DIM
 from flysquirrel.errors import ConfigError, DataError
 from flysquirrel.io import atomic_path
 from flysquirrel.learn.policy import OBS_DIM, WingPolicy, compose_naive, compose_residual
@@ -99,7 +98,7 @@ class DeployedController(nn.Module):
         """The policy's own forward, (N, 36) -> (N,), no autograd."""
         with torch.inference_mode():
             if isinstance(self.policy, TransformerVae):
-                return self.policy.act(obs.reshape(-1, HISTORY, STATE_DIM))
+                return self.policy.act(obs.reshape(-1, self.policy.history, self.policy.obs_dim))
             return self.policy(obs)
 
     def describe(self) -> dict[str, str]:
@@ -116,9 +115,9 @@ class DeployedController(nn.Module):
         if isinstance(p, WingPolicy):
             mean, std = p.obs_mean, p.obs_std + p.obs_eps
         else:
-            mean, std = p.state_mean.repeat(HISTORY), p.state_std.repeat(HISTORY)
+            mean, std = p.state_mean.repeat(p.history), p.state_std.repeat(p.history)
         gen = torch.Generator().manual_seed(seed)
-        return (mean + 2.0 * std * torch.randn(batch, OBS_DIM, generator=gen)).float()
+        return (mean + 2.0 * std * torch.randn(batch, mean.numel(), generator=gen)).float()
 
 
 def onnx_session(path: Path, *, threads: int = 1):

@@ -10,9 +10,11 @@ at deployment (the base too), so one file flies, evaluates and exports to ONNX.
 File ``policy.pt``: a plain dict readable with ``torch.load(weights_only=True)``:
 {"kind": "flysquirrel.wingpolicy/1", "mode", "c_aux", "duration_s", "hidden_dims", "activation",
  "actor": {"mlp": state_dict, "obs_mean", "obs_std", "obs_eps"}, "base": the base's model.pt dict or None,
- "metrics": {...}, "state_dim"}.
+ "metrics": {...}, "state_dim", "history"}.
 state_dim is 12 for the paper's task (absent in older files: 12) and 15 for the generalist (the maneuver's
-reference appended to each state, env.MANEUVER_NAMES); the base always reads the first 12 of each state.
+reference appended to each state, tasks.family.MANEUVER_NAMES); the base always reads the first 12 of each state.
+history: the states stacked per observation (absent in older files: the paper's 3); an env that stacks another
+number refuses the policy (learn.task.check_layout).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import torch
 from rsl_rl.modules import MLP
 from torch import Tensor, nn
 
-from flysquirrel.env import HISTORY, STATE_DIM
+from flysquirrel import paper
 from flysquirrel.errors import DataError
 from flysquirrel.learn.trigger import KIND as TRIGGER_KIND
 from flysquirrel.learn.trigger import trigger_from_dict
@@ -37,10 +39,12 @@ from flysquirrel.learn.vae import (
     model_from_checkpoint,
     read_torch_file,
 )
+from flysquirrel.tasks.brake import STATE_DIM
 
 KIND = "flysquirrel.wingpolicy/1"
 MODES = ("residual", "naive")
-OBS_DIM = HISTORY * STATE_DIM
+OBS_DIM = paper.HISTORY * STATE_DIM
+"""The paper's observation width (3 x 12)."""
 
 
 def compose_residual(base_action: Tensor, raw: Tensor, c_aux: float) -> Tensor:
@@ -76,6 +80,7 @@ class WingPolicy(nn.Module):
         hidden_dims: Sequence[int] = (128, 64, 32),
         activation: str = "elu",
         state_dim: int = STATE_DIM,
+        history: int = paper.HISTORY,
     ) -> None:
         super().__init__()
         if mode not in MODES:
@@ -86,7 +91,8 @@ class WingPolicy(nn.Module):
         self.duration_s, self.hidden_dims, self.activation = duration_s, tuple(hidden_dims), activation
         if state_dim < STATE_DIM:
             raise DataError(f"state_dim {state_dim} < {STATE_DIM}: a state holds at least the paper's s_t")
-        self.state_dim, self.obs_dim = int(state_dim), HISTORY * int(state_dim)
+        self.state_dim, self.history = int(state_dim), int(history)
+        self.obs_dim = self.history * self.state_dim
         self.mlp = mlp
         self.base = base
         self.register_buffer("obs_mean", obs_mean.reshape(self.obs_dim).clone())
@@ -100,7 +106,7 @@ class WingPolicy(nn.Module):
         raw = self.residual(obs)
         if self.base is None:
             return compose_naive(raw)
-        frames = obs.reshape(-1, HISTORY, self.state_dim)[..., :STATE_DIM]  # the base reads the paper's s_t
+        frames = obs.reshape(-1, self.history, self.state_dim)[..., :STATE_DIM]  # the base reads the paper's s_t
         return compose_residual(self.base.action(frames), raw, self.c_aux)
 
     def act(self, windows: Tensor) -> Tensor:
@@ -127,6 +133,7 @@ def policy_dict(policy: WingPolicy, metrics: dict | None = None) -> dict:
         "base": checkpoint_dict(policy.base) if policy.base is not None else None,
         "metrics": dict(metrics or {}),
         "state_dim": policy.state_dim,
+        "history": policy.history,
     }
 
 
@@ -142,7 +149,8 @@ def wing_policy_from_dict(ckpt: object, path: Path) -> WingPolicy:
         raise DataError(f"{path}: not a wing-policy file (kind {kind!r}, expected {KIND!r}); {fix}")
     try:
         state_dim = int(ckpt.get("state_dim", STATE_DIM))
-        mlp = build_actor_mlp(ckpt["hidden_dims"], ckpt["activation"], HISTORY * state_dim)
+        history = int(ckpt.get("history", paper.HISTORY))
+        mlp = build_actor_mlp(ckpt["hidden_dims"], ckpt["activation"], history * state_dim)
         mlp.load_state_dict(ckpt["actor"]["mlp"])
         base = model_from_checkpoint(ckpt["base"], path) if ckpt["base"] is not None else None
         policy = WingPolicy(
@@ -157,6 +165,7 @@ def wing_policy_from_dict(ckpt: object, path: Path) -> WingPolicy:
             hidden_dims=ckpt["hidden_dims"],
             activation=ckpt["activation"],
             state_dim=state_dim,
+            history=history,
         )
     except (KeyError, TypeError, RuntimeError, ValueError) as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__

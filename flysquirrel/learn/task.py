@@ -21,13 +21,22 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 from torch import Tensor
 
-from flysquirrel.env import HISTORY, STATE_DIM, FlySquirrelVecEnv
+from flysquirrel.env import FlySquirrelVecEnv
+from flysquirrel.errors import ConfigError
 from flysquirrel.learn.policy import compose_naive, compose_residual
 from flysquirrel.learn.vae import TransformerVae
+from flysquirrel.tasks.brake import STATE_DIM, TERMS
 
-TERMS = ("speed_at_b", "speed_decrease", "action_rate")
-"""The env's reward terms (info["reward_terms"])."""
 EPISODE_KEYS = ("v_B", "v_E", "decreased_velocity", "return", "mean_action_accel")
+
+
+def check_layout(policy, env: FlySquirrelVecEnv, what: str = "this policy") -> None:
+    """ConfigError (one line) unless the policy reads the env's observation: its `history` states (the policy
+    file's), each at least the paper's 12 values (a base reads the first 12 of each state)."""
+    history = getattr(policy, "history", None)
+    if history is not None and int(history) != env.history:
+        raise ConfigError(f"{what} reads {history} states per observation but the env stacks {env.history} "
+                          f"(EnvConfig.history); set history={history} or train a policy with history={env.history}")
 
 
 class WingTaskEnv(VecEnv):
@@ -42,6 +51,8 @@ class WingTaskEnv(VecEnv):
             raise ValueError("residual mode needs a base policy")
         if penalty_on not in ("executed", "mean"):
             raise ValueError(f"penalty_on must be 'executed' or 'mean', got {penalty_on!r}")
+        if base is not None:
+            check_layout(base, env, "the base policy")
         self.env, self.mode, self.base, self.c_aux = env, mode, base, float(c_aux)
         self.penalty_on = penalty_on
         self.num_envs = env.num_envs
@@ -115,10 +126,11 @@ class WingTaskEnv(VecEnv):
 
     def base_action(self, obs: Tensor) -> Tensor:
         """The frozen base's a_dec (N,) for the observation (N, 3 state_dim), once per step (its time in
-        base_time_s). The base reads the paper's 12 values of each state (the first; env.MANEUVER_NAMES follow)."""
+        base_time_s). The base reads the paper's 12 values of each state (the first; tasks.family.MANEUVER_NAMES
+        follow)."""
         t0 = time.perf_counter()
         with torch.inference_mode():
-            action = self.base.act(obs.reshape(self.num_envs, HISTORY, -1)[..., :STATE_DIM])
+            action = self.base.act(obs.reshape(self.num_envs, self.env.history, -1)[..., :STATE_DIM])
         self.base_time_s += time.perf_counter() - t0
         return action
 

@@ -31,8 +31,8 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from flysquirrel.config import EnvConfig, FlightConfig, ManeuverConfig, TrainConfig
-from flysquirrel.env import HISTORY, FlySquirrelVecEnv
+from flysquirrel.config import EnvConfig, FlightConfig, ManeuverConfig, TrainConfig, seeds
+from flysquirrel.env import FlySquirrelVecEnv
 from flysquirrel.errors import ConfigError, DataError
 from flysquirrel.io import atomic_path, write_json
 from flysquirrel.learn.policy import WingPolicy, policy_dict, save_wing_policy
@@ -43,8 +43,8 @@ from flysquirrel.rollout import fly_episode, policy_wings
 
 CHECKPOINT_KIND = "flysquirrel.train-checkpoint/4"
 """/4: with the best validated snapshot; /3: the env's state with `speed_at_b`, without the wind."""
-VALIDATION_SEED_OFFSET = 10_000
-"""The validation draws are seeded by seed + this: disjoint from training (seed) and the test draws."""
+VALIDATION_SEED_OFFSET = seeds.VALIDATION
+"""The validation draws are seeded by seed + this (config/seeds.py): disjoint from training and the test draws."""
 RUN_FILES = ("checkpoint.pt", "policy.pt", "metrics.csv", "summary.json", "config.json", "tb")
 
 
@@ -84,7 +84,7 @@ def rsl_rl_config(cfg: TrainConfig) -> dict:
             "exploration_noise": cfg.exploration_noise,
             "noise_correlation_steps": cfg.noise_correlation_steps,
             "num_envs": cfg.num_envs,
-            "noise_seed": cfg.seed + 31,
+            "noise_seed": seeds.stream(cfg.seed, seeds.NOISE),
         },
     }
 
@@ -157,7 +157,8 @@ def train(
     torch.manual_seed(cfg.seed + rank)
     flight = flight or FlightConfig()
     flight = dataclasses.replace(flight, sim=dataclasses.replace(flight.sim, device=device))
-    drone = FlySquirrelVecEnv(task_env_config(cfg, cfg.num_envs), flight, seed=cfg.seed + 1000 * rank)
+    drone = FlySquirrelVecEnv(task_env_config(cfg, cfg.num_envs), flight,
+                              seed=seeds.stream(cfg.seed, seeds.TRAIN_RANK * rank))
     env = WingTaskEnv(drone, mode=cfg.mode, base=base, c_aux=cfg.resolved_c_aux, penalty_on=cfg.penalty_on)
     train_cfg = rsl_rl_config(cfg)
     train_cfg["multi_gpu"] = multi
@@ -173,7 +174,7 @@ def train(
         start_it, history, best = checkpoint["iteration"], checkpoint["history"], checkpoint["best"]
     elif cfg.stagger:
         gen = torch.Generator(device=device)
-        gen.manual_seed(cfg.seed + 7 + rank)
+        gen.manual_seed(seeds.stream(cfg.seed, seeds.STAGGER + rank))
         with torch.inference_mode():
             env.stagger(gen)
     if multi:
@@ -190,7 +191,7 @@ def train(
         total=cfg.iterations,
         initial=start_it,
         disable=not progress or rank != 0,
-        desc=f"{cfg.mode} T={cfg.duration_s}" if cfg.task == "paper" else f"{cfg.mode} {cfg.task}",
+        desc=f"{cfg.mode} T={cfg.duration_s}" if cfg.task_name == "brake" else f"{cfg.mode} {cfg.task}",
         unit="it",
         dynamic_ncols=True,
     )
@@ -282,7 +283,7 @@ def task_env_config(cfg: TrainConfig, num_envs: int, *, max_episode_steps: bool 
     return EnvConfig(
         num_envs=num_envs, durations_s=(cfg.duration_s,), randomize_coefs=cfg.randomize_coefs,
         max_episode_steps=cfg.max_episode_steps if max_episode_steps else None,
-        maneuvers=ManeuverConfig() if cfg.task == "generalist" else None,
+        maneuvers=ManeuverConfig() if cfg.task_name == "family" else None,
     )
 
 
@@ -291,11 +292,12 @@ def snapshot_policy(alg, cfg: TrainConfig, base) -> WingPolicy:
     frozen, on the actor's device."""
     actor = alg.get_policy()
     obs_dim = actor.obs_normalizer._mean.numel()
+    history = task_env_config(cfg, 1).history  # the task's: what the env stacked
     return frozen(WingPolicy(
         mode=cfg.mode, c_aux=cfg.resolved_c_aux, mlp=copy.deepcopy(actor.mlp),
         obs_mean=actor.obs_normalizer._mean.detach().clone(), obs_std=actor.obs_normalizer._std.detach().clone(),
-        obs_eps=actor.obs_normalizer.eps, base=base, duration_s=cfg.duration_s if cfg.task == "paper" else None,
-        hidden_dims=cfg.hidden_dims, activation=cfg.activation, state_dim=obs_dim // HISTORY,
+        obs_eps=actor.obs_normalizer.eps, base=base, duration_s=cfg.duration_s if cfg.task_name == "brake" else None,
+        hidden_dims=cfg.hidden_dims, activation=cfg.activation, state_dim=obs_dim // history, history=history,
     ))
 
 

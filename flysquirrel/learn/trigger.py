@@ -1,6 +1,7 @@
 """An event-triggered wing controller for the maneuver family, fitted by direct policy search (docs/generalist.md).
 
-The policy reads the current state s_t (15 values: the paper's 12 and the maneuver's reference, env.MANEUVER_NAMES)
+The policy reads the current state s_t (15 values: the paper's 12 and the maneuver's reference,
+tasks.family.MANEUVER_NAMES)
 at every control step and opens the wings the first time
 
     t - t_B  >=  clip(theta_0 + sum_i theta_i z_i(s_t), window_s)        z_i = (phi_i(s_t) - mean_i) / std_i
@@ -35,11 +36,13 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from flysquirrel.config import EnvConfig, FlightConfig, ManeuverConfig, TrajectoryConfig, TriggerConfig
-from flysquirrel.env import HISTORY, MANEUVER_NAMES, PREV_ACTION, STATE_DIM, STATE_NAMES, FlySquirrelVecEnv
+from flysquirrel.config import EnvConfig, FlightConfig, ManeuverConfig, TrajectoryConfig, TriggerConfig, seeds
+from flysquirrel.env import FlySquirrelVecEnv
 from flysquirrel.errors import ConfigError, DataError
 from flysquirrel.learn.vae import atomic_save
 from flysquirrel.rollout import NEVER, fly_episode, fly_relative
+from flysquirrel.tasks.brake import PREV_ACTION, STATE_DIM, STATE_NAMES
+from flysquirrel.tasks.family import MANEUVER_NAMES
 
 KIND = "flysquirrel.triggerpolicy/1"
 STATE_NAMES_15 = (*STATE_NAMES, *MANEUVER_NAMES)
@@ -86,7 +89,7 @@ class TriggerPolicy:
         return (self.theta[0] + z @ self.theta[1:]).clamp(*self.window_s)
 
     def act(self, windows: Tensor) -> Tensor:
-        s = windows.reshape(-1, HISTORY, self.state_dim)[:, -1]
+        s = windows.reshape(windows.shape[0], -1)[:, -self.state_dim:]  # s_t, the newest state (any history)
         fire = (s[:, TIME_REL_B].to(torch.float64) >= self.threshold_s(s)) | (s[:, PREV_ACTION] >= 0.5)
         return fire.to(windows.dtype)
 
@@ -154,7 +157,7 @@ def fly_grid(maneuvers: ManeuverConfig, *, episodes: int, seed: int, window_s: t
             cols = k[rows] - int(rel[0])
             first = torch.isnan(states[rows, cols, 0])  # an env autoreset to its next episode is not recorded again
             rows, cols = rows[first], cols[first]
-            states[rows, cols] = obs.reshape(-1, HISTORY, env.state_dim)[rows, -1].to(torch.float64)
+            states[rows, cols] = obs.reshape(-1, env.history, env.state_dim)[rows, -1].to(torch.float64)
         return torch.zeros(env.num_envs, dtype=env.dtype)
 
     fly_episode(env, folded, seed=seed, record=False)
@@ -215,8 +218,8 @@ def fit_trigger(train: FamilyGrid, validation: FamilyGrid, *, window_s: tuple[fl
     thetas0 = [np.r_[c, np.zeros(len(FEATURES))] for c in fixed_candidates]
     j0 = [j_train(t) for t in thetas0]
     start = thetas0[int(np.argmax(j0))]
-    es = cma.CMAEvolutionStrategy(start, sigma0_s, {"popsize": popsize, "maxiter": generations, "seed": seed + 1,
-                                                     "verbose": -9})
+    es = cma.CMAEvolutionStrategy(start, sigma0_s, {"popsize": popsize, "maxiter": generations,
+                                                     "seed": seeds.stream(seed, seeds.CMA), "verbose": -9})
     history = []
     best_theta, best_j = start, max(j0)
     while not es.stop():
@@ -259,13 +262,12 @@ def train_trigger(cfg: TriggerConfig, *, out: Path, flight: FlightConfig = Fligh
     import time
 
     from flysquirrel.io import write_json, write_text
-    from flysquirrel.learn.train import VALIDATION_SEED_OFFSET
 
     say = log or (lambda msg: None)
     start = time.perf_counter()
     grids = {}
     for name, episodes, seed in (("training", cfg.episodes, cfg.seed),
-                                 ("validation", cfg.validation_episodes, cfg.seed + VALIDATION_SEED_OFFSET)):
+                                 ("validation", cfg.validation_episodes, seeds.stream(cfg.seed, seeds.VALIDATION))):
         say(f"trigger: flying {episodes} {name} maneuvers (seed {seed}) folded and at every opening step ...")
         grids[name] = fly_grid(maneuvers, episodes=episodes, seed=seed, window_s=cfg.window_s, flight=flight,
                                log=say)

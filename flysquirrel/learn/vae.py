@@ -27,10 +27,11 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from flysquirrel import paper
 from flysquirrel.config import VaeConfig
-from flysquirrel.env import HISTORY, STATE_DIM, STATE_NAMES
 from flysquirrel.errors import ConfigError, DataError
 from flysquirrel.io import write_bytes
+from flysquirrel.tasks.brake import STATE_DIM, STATE_NAMES
 
 KIND = "flysquirrel.vae/1"
 STD_FLOOR = 1e-2
@@ -78,9 +79,9 @@ def vae_loss(
 
 
 class TransformerVae(nn.Module):
-    """Windows of raw states (B, HISTORY, 12) -> action a_t (B,)."""
+    """Windows of raw states (B, history, 12) -> action a_t (B,)."""
 
-    def __init__(self, config: VaeConfig = VaeConfig(), *, obs_dim: int = STATE_DIM, history: int = HISTORY):
+    def __init__(self, config: VaeConfig = VaeConfig(), *, obs_dim: int = STATE_DIM, history: int = paper.HISTORY):
         super().__init__()
         self.config = config
         self.obs_dim, self.history = obs_dim, history
@@ -238,14 +239,15 @@ def model_from_checkpoint(ckpt: object, path: Path) -> TransformerVae:
     norm = ckpt.get("norm", {})
     names = list(norm.get("state_names", []))
     history = norm.get("history")
-    if names != list(STATE_NAMES) or history != HISTORY:
+    if names != list(STATE_NAMES) or not isinstance(history, int) or history < 1:
         raise DataError(
             f"{path}: observation mismatch (checkpoint has {len(names)} states x history {history}, "
-            f"this code expects {STATE_DIM} x {HISTORY}); retrain with `flysquirrel pretrain`"
+            f"this code expects the {STATE_DIM} states of tasks.brake.STATE_NAMES x history >= 1); retrain with "
+            "`flysquirrel pretrain`"
         )
     try:
         config = VaeConfig(**ckpt["config"])
-        model = TransformerVae(config)
+        model = TransformerVae(config, history=history)  # the file's history: its one source
         model.load_state_dict(ckpt["state_dict"])
     except (KeyError, TypeError, RuntimeError, ConfigError) as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__

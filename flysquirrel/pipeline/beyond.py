@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from flysquirrel import paper
-from flysquirrel.config import FlightConfig, TrajectoryConfig
+from flysquirrel.config import FlightConfig, TrajectoryConfig, seeds
 from flysquirrel.eval.controllers import FOLDED, fixed_factory, policy_factory, schedule_factory
 from flysquirrel.eval.evaluate import NOMINAL, evaluate, nominal_flights
 from flysquirrel.eval.oracle import search
@@ -123,8 +123,8 @@ def variants_stage(spec: RunSpec, log: Log) -> list[Path]:
         flight = variant_flight(spec.flight, name)
         cells: dict = {}
         for d in preset.variant_durations_s:
-            oracle = (search(d, episodes=1, randomize=False, seed=seed + 1000, coarse=preset.oracle_coarse,
-                             flight=flight) if name in ORACLE_VARIANTS else None)
+            oracle = (search(d, episodes=1, randomize=False, seed=seeds.stream(seed, seeds.ORACLE),
+                             coarse=preset.oracle_coarse, flight=flight) if name in ORACLE_VARIANTS else None)
             policies = {seeded(RESIDUAL, k): load_wing_policy(policy_path(run, RESIDUAL, d, k))
                         for k in range(preset.seeds)}  # the paper's method; naive RL is left to the main table
             controllers = {n: policy_factory(p) for n, p in policies.items()}

@@ -35,6 +35,7 @@ from flysquirrel.config import (
     TrainConfig,
     TrajectoryConfig,
     get_preset,
+    seeds,
 )
 from flysquirrel.demos.generate import generate_demos
 from flysquirrel.demos.pilot import SyntheticPilot, draw_pilots, fly_pilots
@@ -44,7 +45,7 @@ from flysquirrel.eval.oracle import fly_schedules, search
 from flysquirrel.io import save_npz, write_json
 from flysquirrel.learn.policy import load_wing_policy
 from flysquirrel.learn.pretrain import can_resume, pretrain
-from flysquirrel.learn.train import VALIDATION_SEED_OFFSET, checkpoint_resumable, read_metrics, train
+from flysquirrel.learn.train import checkpoint_resumable, read_metrics, train
 from flysquirrel.learn.vae import load_base_policy
 from flysquirrel.plots.actions import plot_wing_actions
 from flysquirrel.plots.animation import render_flight_gif
@@ -211,17 +212,17 @@ def oracle_stage(spec: RunSpec, duration_s: float, log: Log) -> list[Path]:
     """The best step schedule for the nominal drone and for randomized drones (validation draws, seed + 1000:
     the test draws of the evaluation are others), `eval.oracle.search`."""
     preset, seed, flight = spec.preset, spec.seed, spec.flight
-    nominal = search(duration_s, episodes=1, randomize=False, seed=seed + 1000, coarse=preset.oracle_coarse,
-                     flight=flight)
+    nominal = search(duration_s, episodes=1, randomize=False, seed=seeds.stream(seed, seeds.ORACLE),
+                     coarse=preset.oracle_coarse, flight=flight)
     log(f"nominal drone: open at t_B {nominal['open_rel_b_s']:+.4f} s, R {nominal['return']['mean']:.3f}")
-    randomized = search(duration_s, episodes=preset.oracle_episodes, seed=seed + 1000, coarse=preset.oracle_coarse,
-                        flight=flight)
+    randomized = search(duration_s, episodes=preset.oracle_episodes, seed=seeds.stream(seed, seeds.ORACLE),
+                        coarse=preset.oracle_coarse, flight=flight)
     log(f"randomized ({preset.oracle_episodes} drones): open at t_B {randomized['open_rel_b_s']:+.4f} s, "
         f"R {randomized['return']['mean']:.3f}")
     # the oracle's return on each training seed's validation draws: the dashed line of the learning curves
     validation = {}
     for k in range(preset.seeds):
-        val_seed = seed + k + VALIDATION_SEED_OFFSET
+        val_seed = seeds.stream(seed + k, seeds.VALIDATION)
         returns = fly_schedules(np.asarray([randomized["schedule"]]), duration_s=duration_s,
                                 episodes=preset.train.eval_episodes, seed=val_seed, flight=flight,
                                 randomize=True, reward=RewardConfig())

@@ -14,7 +14,7 @@ Model (SPEC §2, §4), every force and moment taken about the current CoG:
   arms of thrust and wing force change with the opening. Ignored: the change of inertia with the
   opening and the momentum of the moving membrane (both below 1 %).
 - Time stepping (`integrators.py`): inside a control period the thrust and opening follow their exact
-  curves (`actuators.py`); the integrator is chosen once, in `DynamicsParams`.
+  curves (`actuators.py`); the integrator is looked up by the parameters' name (`DynamicsParams.integrator`).
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ from flysquirrel.sim.actuators import (
     servo_step,
 )
 from flysquirrel.sim.aero import body_drag_force, flat_plate_force
+from flysquirrel.sim.integrators import HELD_STEPS, PERIOD_STEPS
 from flysquirrel.sim.params import ROTOR_SPIN, DynamicsParams
 from flysquirrel.sim.rotation import component_major, cross, quat_rotate, quat_rotate_inverse, stack_last
 from flysquirrel.sim.rotor import rotor_aero
@@ -241,6 +242,14 @@ def rigid_body_accel(
     return acc_w, (torque_b - gyro) / inertia
 
 
+def body_accel(vel_w: Tensor, quat_wb: Tensor, ang_vel_b: Tensor, thrust_n: Tensor, wing_opening: Tensor,
+               coef_scale: Tensor, wind_w: Tensor, params: DynamicsParams) -> tuple[Tensor, Tensor]:
+    """f(x, u) of the integrators: the wrench (`body_wrench`) through Newton-Euler (`rigid_body_accel`)."""
+    force_b, torque_b = body_wrench(vel_w, quat_wb, ang_vel_b, thrust_n, wing_opening, coef_scale, wind_w,
+                                    params=params)
+    return rigid_body_accel(quat_wb, ang_vel_b, force_b, torque_b, params=params)
+
+
 def rigid_body_step(
     state: VehicleState, coef_scale: Tensor, wind_w: Tensor, *, params: DynamicsParams, dt_s: float
 ) -> VehicleState:
@@ -249,7 +258,7 @@ def rigid_body_step(
     The params' integrator: 'euler' is MuJoCo's semi-implicit Euler, 'rk4' the classic RK4 (q
     renormalized at the end), 'midpoint' the one-evaluation midpoint scheme (`integrators.py`).
     """
-    return params.held_step(state, coef_scale, wind_w, params=params, dt_s=dt_s)
+    return HELD_STEPS[params.integrator](state, coef_scale, wind_w, params=params, dt_s=dt_s, accel=body_accel)
 
 
 def physics_step(
@@ -265,8 +274,8 @@ def physics_step(
 
     1. motor targets: the command capped at the motors' own thrust_max_n (times the battery scale),
     2. servo delay line: the target the servo moves to during this period,
-    3. the integrator over the period (`params.period_step`, `substeps` steps) with the exact thrust
-       and opening curves (`actuators.py`); it returns the state at the period's end.
+    3. the integrator over the period (`integrators.PERIOD_STEPS[params.integrator]`, `substeps` steps) with
+       the exact thrust and opening curves (`actuators.py`); it returns the state at the period's end.
     thrust_cmd_n: (N, 4) N from the mixer. wing_cmd: (N,) in [0, 1].
     """
     target_n = thrust_cmd_n.clamp(max=params.thrust_max_col)
@@ -277,4 +286,4 @@ def physics_step(
     servo_target, queue = servo_delay(state.wing_cmd_queue, wing_cmd)
     path = ActuatorPath(state.thrust_n, target_n, state.wing_opening, servo_target - state.wing_opening)
     state = state.replace(wing_cmd_queue=queue, energy_j=energy_j)
-    return params.period_step(state, path, coef_scale, wind_w, params=params)
+    return PERIOD_STEPS[params.integrator](state, path, coef_scale, wind_w, params=params, accel=body_accel)

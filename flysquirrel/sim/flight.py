@@ -18,6 +18,7 @@ from torch import Tensor
 from flysquirrel.config import FlightConfig, TrajectoryConfig
 from flysquirrel.sim.control import ControllerState, ControlParams, control_step
 from flysquirrel.sim.dynamics import DynamicsParams, VehicleState, physics_step, rotor_momentum_sum
+from flysquirrel.sim.params import VehicleParams
 from flysquirrel.sim.rotation import component_major, stack_last
 from flysquirrel.sim.trajectory import ReferenceTimes, reference_table
 
@@ -180,8 +181,9 @@ def flight_step(
     )
 
 
-StepFn = Callable[[FlightState, Tensor, Tensor, Tensor], tuple[FlightState, Tensor, Tensor]]
-"""step(fs, wing_cmd, coef_scale, wind_w) -> (fs, thrust_cmd, saturated): `flight_step` with its model bound."""
+StepFn = Callable[..., tuple[FlightState, Tensor, Tensor]]
+"""step(fs, wing_cmd, coef_scale, wind_w, vehicle=None) -> (fs, thrust_cmd, saturated): `flight_step` with its model
+bound; `vehicle` (sim.params.VehicleParams, (N,) tensors) replaces the model's mass and servo rate per env."""
 
 # Inductor options of the compiled step. The C++ wrapper calls the fused kernel without the Python
 # wrapper's per-buffer work: measured -20 % time per step at N = 256 and -3 to -6 % at N = 4096 on
@@ -192,6 +194,10 @@ COMPILE_OPTIONS = {"cpp_wrapper": True}
 def build_step_fn(model: FlightModel, *, compile: bool = False) -> StepFn:
     """`flight_step` with the model bound, eager or compiled.
 
+    The per-env vehicle parameters (`vehicle`, sim.params.VehicleParams) are an input of the step, not part
+    of the bound model: a task that draws a mass or a servo rate per episode writes them by mask at reset and
+    the same step (one compiled graph) flies every draw. vehicle=None flies the model's own parameters.
+
     compile=True: torch.compile (inductor, one graph, static shapes) fuses the whole control period
     into vectorized C++ loops over the envs, ~3x faster than eager at N = 4096 on a CPU (`flysquirrel
     bench sim`). The first call compiles (~20-30 s on 2 cores); a new batch size or dtype compiles
@@ -200,19 +206,35 @@ def build_step_fn(model: FlightModel, *, compile: bool = False) -> StepFn:
     otherwise, never a silent recompilation because a caller built a tensor row-major.
     """
 
-    def step(fs: FlightState, wing_cmd: Tensor, coef_scale: Tensor, wind_w: Tensor):
-        return flight_step(fs, wing_cmd, coef_scale, wind_w, model=model)
+    def step(fs: FlightState, wing_cmd: Tensor, coef_scale: Tensor, wind_w: Tensor,
+             vehicle: VehicleParams | None = None):
+        bound = model if vehicle is None else dataclasses.replace(model, dyn=vehicle.apply(model.dyn))
+        return flight_step(fs, wing_cmd, coef_scale, wind_w, model=bound)
 
     if not compile:
-        return step
+        last: list = [None, None]  # (vehicle, model with it): derived again only when the env wrote new values
+
+        def eager_step(fs: FlightState, wing_cmd: Tensor, coef_scale: Tensor, wind_w: Tensor,
+                       vehicle: VehicleParams | None = None):
+            if vehicle is None:
+                return flight_step(fs, wing_cmd, coef_scale, wind_w, model=model)
+            if last[0] is not vehicle:
+                last[:] = vehicle, dataclasses.replace(model, dyn=vehicle.apply(model.dyn))
+            return flight_step(fs, wing_cmd, coef_scale, wind_w, model=last[1])
+
+        return eager_step
     # isolate_recompiles: each model's step has its own cache (the default shares one, 8 entries deep,
     # between all models built in the process, after which it would silently run eager)
     compiled = torch.compile(
         step, fullgraph=True, dynamic=False, isolate_recompiles=True, options=COMPILE_OPTIONS
     )
 
-    def compiled_step(fs: FlightState, wing_cmd: Tensor, coef_scale: Tensor, wind_w: Tensor):
-        return compiled(_canonical_state(fs), _canonical(wing_cmd), _canonical(coef_scale), _canonical(wind_w))
+    def compiled_step(fs: FlightState, wing_cmd: Tensor, coef_scale: Tensor, wind_w: Tensor,
+                      vehicle: VehicleParams | None = None):
+        if vehicle is not None:
+            vehicle = VehicleParams(_canonical(vehicle.mass_kg), _canonical(vehicle.servo_rate_per_s))
+        return compiled(_canonical_state(fs), _canonical(wing_cmd), _canonical(coef_scale), _canonical(wind_w),
+                        vehicle)
 
     return compiled_step
 

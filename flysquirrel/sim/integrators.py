@@ -18,19 +18,23 @@ scheme takes `substeps` steps of h = H / substeps:
   The predictor's error is O(h^2) in the midpoint state, so the step's local error stays O(h^3).
   Attitude updates use the fourth-order series of exp (`quat_exp_small`): no sin/cos in the step.
 
-`PERIOD_STEPS` (one control period with the actuator curves), `SUBSTEPS` (one step of a scheme, called
-by the period; compiled alone with `DynamicsParams(compile_substeps=True)`) and `HELD_STEPS` (one step
-of the rigid body with the state's thrust and opening held, `rigid_body_step`) are looked up once, by
-`DynamicsParams`.
+`PERIOD_STEPS` (one control period with the actuator curves, `dynamics.physics_step`), `SUBSTEPS` (one
+step of a scheme, called by the period; compiled alone with `DynamicsParams(compile_substeps=True)`) and
+`HELD_STEPS` (one step of the rigid body with the state's thrust and opening held, `rigid_body_step`) are
+looked up by the parameters' integrator name. The schemes get the accelerations f(x, u) as an argument
+(`accel`, dynamics.body_accel): this module imports nothing of dynamics, so the parameters, the dynamics and
+the integrators form no import circle.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
 
 from flysquirrel.sim.actuators import ActuatorPath, opening_at, opening_mean, thrust_at, thrust_mean
-from flysquirrel.sim.dynamics import VehicleState, body_wrench, rigid_body_accel
 from flysquirrel.sim.rotation import (
     quat_exp_small,
     quat_integrate,
@@ -39,10 +43,11 @@ from flysquirrel.sim.rotation import (
     stack_last,
 )
 
+if TYPE_CHECKING:  # annotations only: the dynamics import this module
+    from flysquirrel.sim.dynamics import VehicleState
 
-def _accel(v, q, w, thrust, opening, coef_scale, wind_w, params) -> tuple[Tensor, Tensor]:
-    force_b, torque_b = body_wrench(v, q, w, thrust, opening, coef_scale, wind_w, params=params)
-    return rigid_body_accel(q, w, force_b, torque_b, params=params)
+Accel = Callable[..., tuple[Tensor, Tensor]]
+"""accel(vel_w, quat_wb, ang_vel_b, thrust_n, opening, coef_scale, wind_w, params) -> (acc_w, ang_acc_b)."""
 
 
 def _quat_dot(quat_wb: Tensor, ang_vel_b: Tensor) -> Tensor:
@@ -54,29 +59,29 @@ def _quat_dot(quat_wb: Tensor, ang_vel_b: Tensor) -> Tensor:
 # ----------------------------------------------------------------------------- one step of each scheme
 
 
-def _euler_step(x, inputs, coef_scale, wind_w, h, *, params):
+def _euler_step(x, inputs, coef_scale, wind_w, h, *, params, accel: Accel):
     p, v, q, w = x
-    acc_w, ang_acc_b = _accel(v, q, w, *inputs, coef_scale, wind_w, params)
+    acc_w, ang_acc_b = accel(v, q, w, *inputs, coef_scale, wind_w, params)
     v = v + h * acc_w
     w = w + h * ang_acc_b
     return p + h * v, v, quat_integrate(q, w, h), w
 
 
-def _rk4_step(x, stage_inputs, coef_scale, wind_w, h, *, params):
+def _rk4_step(x, stage_inputs, coef_scale, wind_w, h, *, params, accel: Accel):
     """stage_inputs: (thrust, opening) at t, t + h/2 and t + h."""
     p, v, q, w = x
     u0, u_mid, u1 = stage_inputs
     half = 0.5 * h
-    a1, al1 = _accel(v, q, w, *u0, coef_scale, wind_w, params)
+    a1, al1 = accel(v, q, w, *u0, coef_scale, wind_w, params)
     qd1 = _quat_dot(q, w)
     v2, q2, w2 = v + half * a1, q + half * qd1, w + half * al1
-    a2, al2 = _accel(v2, q2, w2, *u_mid, coef_scale, wind_w, params)
+    a2, al2 = accel(v2, q2, w2, *u_mid, coef_scale, wind_w, params)
     qd2 = _quat_dot(q2, w2)
     v3, q3, w3 = v + half * a2, q + half * qd2, w + half * al2
-    a3, al3 = _accel(v3, q3, w3, *u_mid, coef_scale, wind_w, params)
+    a3, al3 = accel(v3, q3, w3, *u_mid, coef_scale, wind_w, params)
     qd3 = _quat_dot(q3, w3)
     v4, q4, w4 = v + h * a3, q + h * qd3, w + h * al3
-    a4, al4 = _accel(v4, q4, w4, *u1, coef_scale, wind_w, params)
+    a4, al4 = accel(v4, q4, w4, *u1, coef_scale, wind_w, params)
     qd4 = _quat_dot(q4, w4)
     sixth = h / 6.0
     p_new = p + sixth * (v + 2.0 * v2 + 2.0 * v3 + v4)
@@ -86,7 +91,7 @@ def _rk4_step(x, stage_inputs, coef_scale, wind_w, h, *, params):
     return p_new, v_new, q_new, w_new
 
 
-def _midpoint_step(x, acc_prev, inputs, coef_scale, wind_w, h, *, params):
+def _midpoint_step(x, acc_prev, inputs, coef_scale, wind_w, h, *, params, accel: Accel):
     """Returns the new (p, v, q, w) and this step's (acc_w, ang_acc_b) (module docstring)."""
     p, v, q, w = x
     a_prev, al_prev = acc_prev
@@ -94,7 +99,7 @@ def _midpoint_step(x, acc_prev, inputs, coef_scale, wind_w, h, *, params):
     v_mid = v + half * a_prev
     w_mid = w + half * al_prev
     q_mid = quat_mul(q, quat_exp_small((w + (0.5 * half) * al_prev) * half))  # attitude at t + h/2, O(h^3)
-    acc_w, ang_acc_b = _accel(v_mid, q_mid, w_mid, *inputs, coef_scale, wind_w, params)
+    acc_w, ang_acc_b = accel(v_mid, q_mid, w_mid, *inputs, coef_scale, wind_w, params)
     v_new = v + h * acc_w
     w_new = w + h * ang_acc_b
     p_new = p + half * (v + v_new)
@@ -123,16 +128,37 @@ def _period_end(state: VehicleState, x, path: ActuatorPath, params, **extra) -> 
     )
 
 
-def period_euler(state: VehicleState, path: ActuatorPath, coef_scale: Tensor, wind_w: Tensor, *, params):
+def _substep(params) -> tuple[Callable, float | Tensor]:
+    """The scheme's substep and its h: the plain function, or with `compile_substeps` one compiled graph per
+    parameters object (h a 0-dim tensor input, so one graph serves every substep count): an eager RK4
+    reference with 16-32 substeps at N = 9 is per-op overhead bound (minutes)."""
+    h = params.control_dt_s / params.substeps
+    if not params.compile_substeps:
+        return SUBSTEPS[params.integrator], h
+    key = id(params)
+    if key not in _COMPILED or _COMPILED[key][0] is not params:
+        fn = torch.compile(SUBSTEPS[params.integrator], fullgraph=True, dynamic=False)
+        _COMPILED[key] = (params, fn)  # params kept alive: its id is not reused while the entry exists
+    return _COMPILED[key][1], torch.tensor(h, dtype=params.inertia_kg_m2.dtype, device=params.inertia_kg_m2.device)
+
+
+_COMPILED: dict[int, tuple[object, Callable]] = {}
+
+
+def period_euler(state: VehicleState, path: ActuatorPath, coef_scale: Tensor, wind_w: Tensor, *, params,
+                 accel: Accel):
     x = _x(state)
+    substep, h = _substep(params)
     for i in range(params.substeps):
         inputs = (thrust_mean(path, i, params=params), opening_mean(path, i, params=params))
-        x = params.substep_fn(x, inputs, coef_scale, wind_w, params.substep_h)
+        x = substep(x, inputs, coef_scale, wind_w, h, params=params, accel=accel)
     return _period_end(state, x, path, params)
 
 
-def period_rk4(state: VehicleState, path: ActuatorPath, coef_scale: Tensor, wind_w: Tensor, *, params):
+def period_rk4(state: VehicleState, path: ActuatorPath, coef_scale: Tensor, wind_w: Tensor, *, params,
+               accel: Accel):
     x = _x(state)
+    substep, h = _substep(params)
 
     def inputs(j: int):
         return thrust_at(path, j, params=params), opening_at(path, j, params=params)
@@ -140,16 +166,18 @@ def period_rk4(state: VehicleState, path: ActuatorPath, coef_scale: Tensor, wind
     u_start = inputs(0)
     for i in range(params.substeps):
         u_end = inputs(2 * i + 2)
-        x = params.substep_fn(x, (u_start, inputs(2 * i + 1), u_end), coef_scale, wind_w, params.substep_h)
+        x = substep(x, (u_start, inputs(2 * i + 1), u_end), coef_scale, wind_w, h, params=params, accel=accel)
         u_start = u_end
     return _period_end(state, x, path, params)
 
 
-def period_midpoint(state: VehicleState, path: ActuatorPath, coef_scale: Tensor, wind_w: Tensor, *, params):
+def period_midpoint(state: VehicleState, path: ActuatorPath, coef_scale: Tensor, wind_w: Tensor, *, params,
+                    accel: Accel):
     x, acc = _x(state), (state.acc_w, state.ang_acc_b)
+    substep, h = _substep(params)
     for i in range(params.substeps):
         inputs = (thrust_mean(path, i, params=params), opening_mean(path, i, params=params))
-        x, acc = params.substep_fn(x, acc, inputs, coef_scale, wind_w, params.substep_h)
+        x, acc = substep(x, acc, inputs, coef_scale, wind_w, h, params=params, accel=accel)
     return _period_end(state, x, path, params, acc_w=acc[0], ang_acc_b=acc[1])
 
 
@@ -160,21 +188,22 @@ SUBSTEPS = {"midpoint": _midpoint_step, "euler": _euler_step, "rk4": _rk4_step}
 # ----------------------------------------------------------------------------- held inputs (rigid_body_step)
 
 
-def _held_euler(state: VehicleState, coef_scale, wind_w, *, params, dt_s: float) -> VehicleState:
-    x = _euler_step(_x(state), (state.thrust_n, state.wing_opening), coef_scale, wind_w, dt_s, params=params)
+def _held_euler(state: VehicleState, coef_scale, wind_w, *, params, dt_s: float, accel: Accel) -> VehicleState:
+    x = _euler_step(_x(state), (state.thrust_n, state.wing_opening), coef_scale, wind_w, dt_s, params=params,
+                    accel=accel)
     return state.replace(**dict(zip(("pos_w", "vel_w", "quat_wb", "ang_vel_b"), x, strict=True)))
 
 
-def _held_rk4(state: VehicleState, coef_scale, wind_w, *, params, dt_s: float) -> VehicleState:
+def _held_rk4(state: VehicleState, coef_scale, wind_w, *, params, dt_s: float, accel: Accel) -> VehicleState:
     u = (state.thrust_n, state.wing_opening)
-    x = _rk4_step(_x(state), (u, u, u), coef_scale, wind_w, dt_s, params=params)
+    x = _rk4_step(_x(state), (u, u, u), coef_scale, wind_w, dt_s, params=params, accel=accel)
     return state.replace(**dict(zip(("pos_w", "vel_w", "quat_wb", "ang_vel_b"), x, strict=True)))
 
 
-def _held_midpoint(state: VehicleState, coef_scale, wind_w, *, params, dt_s: float) -> VehicleState:
+def _held_midpoint(state: VehicleState, coef_scale, wind_w, *, params, dt_s: float, accel: Accel) -> VehicleState:
     x, (acc_w, ang_acc_b) = _midpoint_step(
         _x(state), (state.acc_w, state.ang_acc_b), (state.thrust_n, state.wing_opening), coef_scale, wind_w, dt_s,
-        params=params,
+        params=params, accel=accel,
     )
     p, v, q, w = x
     return state.replace(pos_w=p, vel_w=v, quat_wb=q, ang_vel_b=w, acc_w=acc_w, ang_acc_b=ang_acc_b)

@@ -2,15 +2,15 @@
 
 Everything the 240 Hz step needs beyond the config's numbers is derived here, once, in
 `__post_init__` (so also after `dataclasses.replace`): per-env-or-scalar parameters in the shape the
-step broadcasts with, the motor-lag and servo factors of the fixed substep grid, which aerodynamic
-terms are on, and the integrator's period function. The step itself then makes no choices.
+step broadcasts with, the motor-lag and servo factors of the fixed substep grid and which aerodynamic
+terms are on. The integrator is a name here (`integrator`); its functions live in `integrators.py`, which the
+dynamics look up by that name (so this module imports neither).
 """
 
 from __future__ import annotations
 
-import functools
+import dataclasses
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import torch
@@ -104,10 +104,6 @@ class DynamicsParams:
     lag_mean: tuple[Scalar, ...] = field(init=False, repr=False)  # mean of exp(-t / tau) over substep i
     servo_travel: tuple[Scalar, ...] = field(init=False, repr=False)  # r t_j, j = 0..2S
     servo_half_inv_rate: Scalar = field(init=False, repr=False)  # 1 / (2 r)
-    period_step: Callable = field(init=False, repr=False)  # the integrator over one control period
-    substep_fn: Callable = field(init=False, repr=False)  # one substep of it, params bound (maybe compiled)
-    substep_h: float | Tensor = field(init=False, repr=False)  # its step h, s (a 0-dim tensor when compiled)
-    held_step: Callable = field(init=False, repr=False)  # one step of the rigid body with held inputs
 
     def __post_init__(self) -> None:
         if self.wing_centroid_b.shape[0] != self.wing_area_m2.shape[0]:
@@ -119,8 +115,6 @@ class DynamicsParams:
             raise ConfigError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
         if self.substeps < 1:
             raise ConfigError(f"substeps must be >= 1, got {self.substeps}")
-        from flysquirrel.sim.integrators import HELD_STEPS, PERIOD_STEPS, SUBSTEPS  # (imports this module)
-
         h = self.control_dt_s / self.substeps
         tau, rate = self.motor_tau_s, self.servo_rate_per_s
         times = [0.5 * j * h for j in range(2 * self.substeps + 1)]
@@ -153,16 +147,7 @@ class DynamicsParams:
             ),
             "servo_travel": tuple(rate * t for t in times),
             "servo_half_inv_rate": 0.5 / rate,
-            "period_step": PERIOD_STEPS[self.integrator],
-            "held_step": HELD_STEPS[self.integrator],
-            "substep_fn": functools.partial(SUBSTEPS[self.integrator], params=self),
-            "substep_h": h,
         }
-        if self.compile_substeps:
-            # One small graph, reused for every substep and (h being an input) every substep count: an
-            # eager RK4 reference with 16-32 substeps at N = 9 is per-op overhead bound (minutes).
-            derived["substep_fn"] = torch.compile(derived["substep_fn"], fullgraph=True, dynamic=False)
-            derived["substep_h"] = torch.tensor(h, dtype=self.inertia_kg_m2.dtype, device=self.inertia_kg_m2.device)
         derived["rotor_aero_on"] = derived["rotor_inflow_on"] or derived["rotor_drag_on"]
         for name, value in derived.items():
             object.__setattr__(self, name, value)
@@ -216,6 +201,25 @@ class DynamicsParams:
             battery_sag_per_j=v.battery_sag_per_kj / 1000.0,
             propulsive_efficiency=v.propulsive_efficiency,
         )
+
+
+@dataclass
+class VehicleParams:
+    """The vehicle parameters that vary per env and episode, (N,) each, as the env's state: written by mask
+    at reset (`torch.where(mask, new, old)`) and handed to the step as an input, so the step is built (and
+    compiled) once whatever the task (`sim.flight.build_step_fn`)."""
+
+    mass_kg: Tensor  # (N,) simulated mass, kg (the controller keeps the nominal one, FlightModel.ctrl)
+    servo_rate_per_s: Tensor  # (N,) max opening change per second, 1/s
+
+    def apply(self, dyn: DynamicsParams) -> DynamicsParams:
+        """dyn with these per-env values (its derived fields follow, `__post_init__`)."""
+        return dataclasses.replace(dyn, mass_kg=self.mass_kg, servo_rate_per_s=self.servo_rate_per_s)
+
+    @staticmethod
+    def scaled(dyn: DynamicsParams, mass_scale: Tensor, servo_rate_scale: Tensor) -> VehicleParams:
+        """The nominal mass and servo rate of dyn times per-env scales (N,)."""
+        return VehicleParams(mass_kg=dyn.mass_kg * mass_scale, servo_rate_per_s=dyn.servo_rate_per_s * servo_rate_scale)
 
 
 def _is_zero(x: Scalar) -> bool:

@@ -10,9 +10,10 @@ import pytest
 import torch
 
 from flysquirrel.config import EnvConfig, ManeuverConfig, TrajectoryConfig
-from flysquirrel.env import MANEUVER_NAMES, STATE_DIM, FlySquirrelVecEnv
+from flysquirrel.env import STATE_DIM, FlySquirrelVecEnv
 from flysquirrel.errors import ConfigError
 from flysquirrel.sim.trajectory import reference_times
+from flysquirrel.tasks.family import MANEUVER_NAMES
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 FAMILY = ManeuverConfig()
@@ -133,5 +134,5 @@ def test_off_is_the_paper_env_and_a_one_point_family_flies_it_bit_for_bit():
         action = torch.full((4,), float(k > 150))
         ra, rb = paper.step(action), one.step(action)
         assert torch.equal(ra[0], rb[0]) and torch.equal(ra[1], rb[1]), k
-    with pytest.raises(ConfigError, match="compile"):
-        FlySquirrelVecEnv(EnvConfig(num_envs=2, maneuvers=point), compile=True)
+    # compile=True is no longer refused for the family (issue 18): tests/test_tasks.py checks the compiled family
+    # step against the eager one

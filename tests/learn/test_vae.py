@@ -7,7 +7,6 @@ import math
 import pytest
 import torch
 
-from flysquirrel.demos.dataset import HISTORY, STATE_DIM
 from flysquirrel.errors import ConfigError, DataError
 from flysquirrel.learn.vae import (
     KIND,
@@ -21,6 +20,8 @@ from flysquirrel.learn.vae import (
     sinusoidal_encoding,
     vae_loss,
 )
+from flysquirrel.paper import HISTORY
+from flysquirrel.tasks.brake import STATE_DIM
 
 
 def _model(seed: int = 0, **cfg) -> TransformerVae:

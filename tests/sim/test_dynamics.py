@@ -27,6 +27,7 @@ from flysquirrel.sim.dynamics import (
     rigid_body_step,
     servo_step,
 )
+from flysquirrel.sim.integrators import PERIOD_STEPS
 from flysquirrel.sim.rotation import (
     euler_from_quat,
     euler_from_quat_trig,
@@ -581,7 +582,7 @@ def test_derived_parameters_follow_replace(make_params):
     p = make_params(substeps=1)
     q = dataclasses.replace(p, motor_tau_s=0.03, integrator="rk4", mass_kg=t([0.6, 0.7]))
     assert q.lag_decay[2] == pytest.approx(math.exp(-1.0 / 240.0 / 0.03), abs=1e-15)
-    assert q.period_step is not p.period_step and q.substeps == 1
+    assert PERIOD_STEPS[q.integrator] is not PERIOD_STEPS[p.integrator] and q.substeps == 1  # (issue 18: by name)
     torch.testing.assert_close(q.inv_mass_col, t([[1 / 0.6], [1 / 0.7]]), atol=1e-15, rtol=0)
     with pytest.raises(ConfigError, match="integrator"):
         dataclasses.replace(p, integrator="leapfrog")
