@@ -9,13 +9,15 @@ multi-GPU path. The algorithm, models, storage, normalizers and multi-GPU reduct
 
 Run folder: config.json, checkpoint.pt (latest, atomic), policy.pt (the deployable WingPolicy),
 metrics.csv (one row per iteration), tb/ (TensorBoard), summary.json.
+
+This module is the loop; its logging sinks (metrics.csv, TensorBoard, progress and log lines) are
+learn/logger.py and what a checkpoint holds and restores is learn/checkpoint.py.
 """
 
 from __future__ import annotations
 
 import contextlib
 import copy
-import csv
 import dataclasses
 import io
 import math
@@ -28,21 +30,19 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch.utils.tensorboard import SummaryWriter
-from tqdm import tqdm
 
 from flysquirrel.config import EnvConfig, FlightConfig, ManeuverConfig, TrainConfig, seeds
 from flysquirrel.env import FlySquirrelVecEnv
 from flysquirrel.errors import ConfigError, DataError
-from flysquirrel.io import atomic_path, write_json
+from flysquirrel.io import write_json
+from flysquirrel.learn.checkpoint import CHECKPOINT_KIND, restore, save_checkpoint
+from flysquirrel.learn.logger import TrainLogger, read_metrics  # noqa: F401  (read_metrics: re-exported)
 from flysquirrel.learn.policy import WingPolicy, policy_dict, save_wing_policy
 from flysquirrel.learn.ppo import WingPPO
 from flysquirrel.learn.task import WingTaskEnv
 from flysquirrel.learn.vae import atomic_save, frozen, load_base_policy
 from flysquirrel.rollout import fly_episode, policy_wings
 
-CHECKPOINT_KIND = "flysquirrel.train-checkpoint/4"
-"""/4: with the best validated snapshot; /3: the env's state with `speed_at_b`, without the wind."""
 VALIDATION_SEED_OFFSET = seeds.VALIDATION
 """The validation draws are seeded by seed + this (config/seeds.py): disjoint from training and the test draws."""
 RUN_FILES = ("checkpoint.pt", "policy.pt", "metrics.csv", "summary.json", "config.json", "tb")
@@ -168,10 +168,7 @@ def train(
         zero_last_layer(alg.get_policy())
     start_it, history, best = 0, [], None
     if checkpoint is not None:
-        alg.load(checkpoint["alg"], None, True)
-        env.load_state_dict(checkpoint["env"])
-        torch.set_rng_state(checkpoint["torch_rng"])
-        start_it, history, best = checkpoint["iteration"], checkpoint["history"], checkpoint["best"]
+        start_it, history, best = restore(checkpoint, alg, env)
     elif cfg.stagger:
         gen = torch.Generator(device=device)
         gen.manual_seed(seeds.stream(cfg.seed, seeds.STAGGER + rank))
@@ -180,21 +177,12 @@ def train(
     if multi:
         alg.broadcast_parameters()
 
-    writer = SummaryWriter(str(out / "tb"), purge_step=start_it) if rank == 0 else None
-    csv_path = out / "metrics.csv"
-    if rank == 0:
-        _rewrite_csv(csv_path, history)
+    desc = f"{cfg.mode} T={cfg.duration_s}" if cfg.task_name == "brake" else f"{cfg.mode} {cfg.task}"
+    logger = TrainLogger(out, rank=rank, history=history, start_it=start_it, total=cfg.iterations, desc=desc,
+                         progress=progress, log=log)
     obs = env.get_observations()
     alg.train_mode()
     t_start = time.perf_counter()
-    bar = tqdm(
-        total=cfg.iterations,
-        initial=start_it,
-        disable=not progress or rank != 0,
-        desc=f"{cfg.mode} T={cfg.duration_s}" if cfg.task_name == "brake" else f"{cfg.mode} {cfg.task}",
-        unit="it",
-        dynamic_ncols=True,
-    )
     row: dict = history[-1] if history else {}
     for it in range(start_it, cfg.iterations):
         validation: dict = {}
@@ -221,55 +209,39 @@ def train(
         if best is not None:
             row["best_val_return"], row["best_iteration"] = best["val_return"], float(best["iteration"])
         history.append(row)
-        if rank == 0:
-            _append_csv(csv_path, row)
-            for k, v in row.items():
-                if k != "iteration" and isinstance(v, float) and math.isfinite(v):
-                    writer.add_scalar(_tb_name(k), v, it)
-            bar.set_postfix(
-                ret=f"{row['return']:.2f}", vB=f"{row['v_B']:.2f}", vE=f"{row['v_E']:.2f}",
-                dv=f"{row['decreased_velocity']:.3f}", refresh=False,
-            )
-            bar.update(1)
-            if log is not None and (done_it % max(1, cfg.iterations // 10) == 0 or done_it == cfg.iterations):
-                log(f"iteration {done_it}/{cfg.iterations}: return {row['return']:.3f}, v_B {row['v_B']:.3f}, "
-                    f"v_B - v_E {row['decreased_velocity']:.3f} m/s, {time.perf_counter() - t_start:.0f} s")
-            if done_it % cfg.save_interval == 0 or done_it == cfg.iterations:
-                state = {
-                    "kind": CHECKPOINT_KIND,
-                    "config": dataclasses.asdict(cfg),
-                    "iteration": done_it,
-                    "history": history,
-                    "alg": alg.save(),
-                    "env": env.state_dict(),
-                    "torch_rng": torch.get_rng_state(),
-                    "best": best,
-                }
-                atomic_save(state, ckpt_path)
-    bar.close()
+        logger.iteration(it, row)
+        if rank == 0 and (done_it % cfg.save_interval == 0 or done_it == cfg.iterations):
+            save_checkpoint(ckpt_path, cfg=cfg, iteration=done_it, history=history, alg=alg, env=env, best=best)
+    logger.close_bar()
     final_validation = None
     if rank == 0 and cfg.eval_every:  # the last iterate is a candidate too
         final_validation = validate(snapshot_policy(alg, cfg, base), cfg, flight)
         best = _better(best, final_validation, cfg.iterations, alg, cfg, base)
     wall = time.perf_counter() - t_start
+    logger.close()
     if rank == 0:
-        writer.close()
-        last = snapshot_policy(alg, cfg, base).cpu()
-        meta = {"last": row, "iterations": cfg.iterations}
-        save_wing_policy(last, out / "policy_last.pt", metrics={**meta, "snapshot": "last"})
-        if cfg.select_best and best is not None:
-            chosen = {"snapshot": "best", "iteration": best["iteration"], "val_return": best["val_return"]}
-            atomic_save({**best["policy"], "metrics": {**meta, **chosen}}, out / "policy.pt")
-        else:
-            chosen = {"snapshot": "last", "iteration": cfg.iterations,
-                      "val_return": final_validation["val_return"] if final_validation else None}
-            save_wing_policy(last, out / "policy.pt", metrics={**meta, **chosen})
-        summary = {"config": dataclasses.asdict(cfg), "iterations": cfg.iterations, "wall_s": wall, "last": row,
-                   "final_validation": final_validation, "policy": chosen}
-        write_json(out / "summary.json", summary)
+        _write_policies(out, alg, cfg, base, best, final_validation, row, wall)
     if multi and torch.distributed.is_initialized():
         torch.distributed.destroy_process_group()
     return TrainResult(out=out, iterations=cfg.iterations, wall_s=wall, last=row, history=history)
+
+
+def _write_policies(out: Path, alg, cfg: TrainConfig, base, best: dict | None, final_validation: dict | None,
+                    row: dict, wall: float) -> None:
+    """policy_last.pt, policy.pt (the best validated snapshot, or the last with select_best off) and summary.json."""
+    last = snapshot_policy(alg, cfg, base).cpu()
+    meta = {"last": row, "iterations": cfg.iterations}
+    save_wing_policy(last, out / "policy_last.pt", metrics={**meta, "snapshot": "last"})
+    if cfg.select_best and best is not None:
+        chosen = {"snapshot": "best", "iteration": best["iteration"], "val_return": best["val_return"]}
+        atomic_save({**best["policy"], "metrics": {**meta, **chosen}}, out / "policy.pt")
+    else:
+        chosen = {"snapshot": "last", "iteration": cfg.iterations,
+                  "val_return": final_validation["val_return"] if final_validation else None}
+        save_wing_policy(last, out / "policy.pt", metrics={**meta, **chosen})
+    summary = {"config": dataclasses.asdict(cfg), "iterations": cfg.iterations, "wall_s": wall, "last": row,
+               "final_validation": final_validation, "policy": chosen}
+    write_json(out / "summary.json", summary)
 
 
 VALIDATION_KEYS = ("val_return", "val_v_B", "val_decreased_velocity", "val_mean_action_accel",
@@ -415,42 +387,6 @@ def _iteration_row(it: int, env, alg, losses: dict, *, collect_s: float, update_
     row["collect_s"], row["update_s"] = collect_s, update_s
     row["env_s"], row["base_s"] = env.env_time_s, env.base_time_s
     return row
-
-
-def _tb_name(key: str) -> str:
-    for prefix, group in (("loss_", "Loss/"), ("reward_", "Reward/")):
-        if key.startswith(prefix):
-            return group + key[len(prefix):]
-    if key.endswith("_s"):
-        return "Perf/" + key
-    return "Episode/" + key
-
-
-def _rewrite_csv(path: Path, history: list[dict]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", newline="") as f:
-            if history:
-                w = csv.DictWriter(f, fieldnames=list(history[0]))
-                w.writeheader()
-                w.writerows(history)
-
-
-def _append_csv(path: Path, row: dict) -> None:
-    new = not path.exists() or path.stat().st_size == 0
-    with open(path, "a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(row))
-        if new:
-            w.writeheader()
-        w.writerow(row)
-
-
-def read_metrics(path: Path, keys=("iteration", "return", "decreased_velocity", "v_B", "mean_action_accel")
-                 ) -> dict[str, list[float]]:
-    """Columns of a run's metrics.csv (the ones present among `keys`)."""
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    return {k: [float(r[k]) for r in rows] for k in keys if rows and k in rows[0]}
 
 
 def run_config(cfg: TrainConfig, base_path: Path | None, flight: FlightConfig = FlightConfig()) -> dict:
