@@ -47,16 +47,18 @@ def generate_demos(
     crop_after_b: Sequence[float] = (2.6,),
     flight: FlightConfig = FlightConfig(),
     force: bool = False,
+    pilot: PilotConfig | None = None,
 ) -> dict:
     """The whole stage (module docstring); returns the summary (also written to out/summary.json).
 
-    `crop_after_b`: durations recorded only from t_B on (paper: the 2.6 s flights, a small room)."""
+    `crop_after_b`: durations recorded only from t_B on (paper: the 2.6 s flights, a small room). `pilot`: the
+    synthetic pilots (None: PilotConfig(seed=seed))."""
     if not durations_s:
         raise ConfigError("durations is empty; pass e.g. --durations 2.0 2.3 2.6")
     out = Path(out)
     mocap_dir, flights_dir, h5 = out / "mocap", out / "flights", out / "demos.h5"
     _refuse([mocap_dir, flights_dir, h5], force)  # before an expensive run, not after it
-    pilot_cfg = PilotConfig(seed=seed)
+    pilot_cfg = pilot if pilot is not None else PilotConfig(seed=seed)
     wall = {}
     t0 = time.perf_counter()
     flights = fly_pilots(durations_s, flights_per_duration, pilot_cfg, seed=seed, flight=flight)

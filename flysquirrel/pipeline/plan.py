@@ -143,6 +143,11 @@ def check_folder(out: Path, config: dict, *, force: bool) -> None:
             )
 
 
+def _plain(settings: dict) -> dict:
+    """A stage's settings with every config as its dict (what the key hashes)."""
+    return {k: dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v for k, v in settings.items()}
+
+
 def build_plan(spec: steps.RunSpec) -> list[Stage]:
     """The stages in order (`pipeline.steps`), each with its key (which holds the flight config)."""
     out, preset, seed = spec.out, spec.preset, spec.seed
@@ -153,7 +158,7 @@ def build_plan(spec: steps.RunSpec) -> list[Stage]:
 
     base = out / "base" / "model.pt"
     plan = [
-        Stage("demos", lambda: key({"copies": preset.copies, "seed": seed}), lambda log: steps.demos_stage(spec, log)),
+        Stage("demos", lambda: key(_plain(steps.demos_settings(spec))), lambda log: steps.demos_stage(spec, log)),
         Stage("pretrain", lambda: key({"pretrain": dataclasses.asdict(preset.pretrain), "seed": seed},
                                       [out / "demos" / "demos.h5"]),
               lambda log: steps.pretrain_stage(spec, log)),

@@ -38,6 +38,8 @@ from flysquirrel.config import (
     seeds,
 )
 from flysquirrel.demos.generate import generate_demos
+from flysquirrel.demos.importer import flight_name
+from flysquirrel.demos.mocap import read_action_csv
 from flysquirrel.demos.pilot import SyntheticPilot, draw_pilots, fly_pilots
 from flysquirrel.eval.controllers import fixed_factory, policy_factory, schedule_factory
 from flysquirrel.eval.evaluate import NOMINAL, evaluate, fly_blocks, nominal_flights
@@ -107,10 +109,18 @@ def read_json(path: Path) -> dict:
 # ---------------------------------------------------------------------------------- learning
 
 
+def demos_settings(spec: RunSpec) -> dict:
+    """Everything the demos stage reads besides the flight config (its configs whole, the pilots' and the
+    augmentation's defaults included): the stage runs from it and its cache key is derived from it, so a
+    changed default reruns the demonstrations."""
+    return {"seed": spec.seed, "pilot": PilotConfig(seed=spec.seed),
+            "augment": AugmentConfig(copies=spec.preset.copies, seed=spec.seed),
+            "durations_s": paper.DURATIONS_S, "flights_per_duration": paper.DEMO_FLIGHTS_PER_DURATION}
+
+
 def demos_stage(spec: RunSpec, log: Log) -> list[Path]:
     out = spec.out / "demos"
-    summary = generate_demos(out, seed=spec.seed, augment=AugmentConfig(copies=spec.preset.copies, seed=spec.seed),
-                             flight=spec.flight, force=True)
+    summary = generate_demos(out, **demos_settings(spec), flight=spec.flight, force=True)
     log(f"{summary['num_trajectories']} trajectories ({summary['num_flights']} flights) in "
         f"{summary['wall_s']['total_s']:.1f} s -> {summary['path']}")
     return [out / "demos.h5", out / "manifest.json"]
@@ -197,9 +207,14 @@ def pilot_factory(duration_s: float, seed: int, flight: FlightConfig):
     return make
 
 
-def pilot_schedules(duration_s: float, seed: int, flight: FlightConfig) -> list[np.ndarray]:
-    """The pilots' recorded wing actions for this duration (the demos' flights, re-flown from the same
-    seed: the recordings of 2.6 s start at B, the drone's own action log covers the whole flight)."""
+def pilot_schedules(duration_s: float, seed: int, flight: FlightConfig, *, mocap: Path | None = None
+                    ) -> list[np.ndarray]:
+    """The pilots' recorded wing actions for this duration: the drone logs `<T>_f<k>_actions.csv` the demos stage
+    wrote into `mocap` (whole flights, also for the 2.6 s takes that start at B; written at full precision, so
+    the replay is the flight's own), or, without that folder, the demos' flights re-flown from the same seed."""
+    if mocap is not None and Path(mocap).is_dir():
+        return [read_action_csv(Path(mocap) / f"{flight_name(duration_s, k)}_actions.csv")[1]
+                for k in range(1, PILOT_FLIGHTS + 1)]
     flights = fly_pilots(paper.DURATIONS_S, PILOT_FLIGHTS, PilotConfig(seed=seed), seed=seed, flight=flight)
     return [f.wing_cmd for f in flights if abs(f.duration_s - duration_s) < 1e-9]
 
@@ -246,7 +261,7 @@ def evaluate_stage(spec: RunSpec, duration_s: float, log: Log) -> list[Path]:
         AFTER_B: fixed_factory("after-b"),
         ORACLE: schedule_factory(np.asarray(oracle["schedule"])),
     }
-    recorded = pilot_schedules(duration_s, seed, flight)
+    recorded = pilot_schedules(duration_s, seed, flight, mocap=spec.out / "demos" / "mocap")
     schedules = {f"pilot recording {i + 1}": s for i, s in enumerate(recorded)}
     logs: dict = {}
     result = evaluate(controllers, duration_s=duration_s, episodes=preset.episodes, seed=seed, schedules=schedules,

@@ -41,6 +41,21 @@ def test_keys_follow_the_settings_and_the_flight(tmp_path):
         assert key[name]() != other_seed[name]() and key[name]() != other_flight[name]()
 
 
+def test_the_demos_key_follows_the_pilot_and_augmentation_defaults(tmp_path, monkeypatch):
+    # issue 18: the key is derived from what the stage reads (steps.demos_settings), defaults included
+    from flysquirrel.config import AugmentConfig, PilotConfig
+
+    key = {s.name: s.key for s in _plan(tmp_path)}["demos"]()
+    monkeypatch.setattr(steps, "PilotConfig", lambda **kw: dataclasses.replace(PilotConfig(**kw), reaction_delay_s=0.3))
+    pilot_key = {s.name: s.key for s in _plan(tmp_path)}["demos"]()
+    monkeypatch.undo()
+    monkeypatch.setattr(steps, "AugmentConfig",
+                        lambda **kw: dataclasses.replace(AugmentConfig(**kw), sigma_pos_m=0.002))
+    augment_key = {s.name: s.key for s in _plan(tmp_path)}["demos"]()
+    assert len({key, pilot_key, augment_key}) == 3
+    assert steps.demos_settings(steps.RunSpec(out=tmp_path, preset_name="smoke"))["pilot"] == PilotConfig(seed=0)
+
+
 def test_a_file_as_run_folder_is_refused(tmp_path):
     f = tmp_path / "file"
     f.write_text("x")
