@@ -199,7 +199,7 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
         for name, g in self._streams.items():
             g.set_state(state[f"{name}_generator"])
         if self.draw is not None:
-            self.draw = state.get("draw", state.get("maneuver"))  # "maneuver": the family's earlier key
+            self.draw = state["draw"] if "draw" in state else state[self.task.draw_name]  # (earlier key: draw_name)
             self._set_episode()
 
     @property
