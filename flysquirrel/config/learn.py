@@ -135,8 +135,9 @@ class TrainConfig:
 
     mode: str = "residual"
     """'residual' (PPO on top of the frozen base) or 'naive' (PPO alone, a = sigmoid(a_aux))."""
-    task: Literal["brake", "family", "paper", "generalist"] = "brake"
-    """'brake': the paper's task, the reference of duration_s (one policy per duration). 'family': one policy for
+    task: Literal["brake", "family", "paper", "generalist"] = "paper"
+    """'brake' (the default, spelled 'paper' so that recorded configs and results.json stay as they were): the
+    paper's task, the reference of duration_s (one policy per duration). 'family': one policy for
     the maneuver family of config.task.ManeuverConfig (T 1.8-3.0 s, peak pitch 50-80 deg, braking gusts, mass
     +-10 %, servo speed +-30 %; docs/generalist.md), validated on a fixed set of maneuver draws; duration_s is not used.
     The earlier spellings 'paper' and 'generalist' are accepted (OLD_TASK_NAMES)."""
