@@ -9,13 +9,15 @@ multi-GPU path. The algorithm, models, storage, normalizers and multi-GPU reduct
 
 Run folder: config.json, checkpoint.pt (latest, atomic), policy.pt (the deployable WingPolicy),
 metrics.csv (one row per iteration), tb/ (TensorBoard), summary.json.
+
+This module is the loop; its logging sinks (metrics.csv, TensorBoard, progress and log lines) are
+learn/logger.py and what a checkpoint holds and restores is learn/checkpoint.py.
 """
 
 from __future__ import annotations
 
 import contextlib
 import copy
-import csv
 import dataclasses
 import io
 import math
@@ -27,13 +29,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch.utils.tensorboard import SummaryWriter
-from tqdm import tqdm
 
-from flysquirrel.config import EnvConfig, FlightConfig, ManeuverConfig, TrainConfig
-from flysquirrel.env import HISTORY, FlySquirrelVecEnv, ManeuverDraw
+from flysquirrel.config import EnvConfig, FlightConfig, ManeuverConfig, TrainConfig, seeds
+from flysquirrel.env import FlySquirrelVecEnv
 from flysquirrel.errors import ConfigError, DataError
-from flysquirrel.io import atomic_path, write_json
+from flysquirrel.io import write_json
+from flysquirrel.learn.checkpoint import CHECKPOINT_KIND, restore, save_checkpoint
+from flysquirrel.learn.logger import TrainLogger, progress_line, read_metrics  # noqa: F401  (re-exported)
 from flysquirrel.learn.policy import WingPolicy, policy_dict, save_wing_policy
 from flysquirrel.learn.ppo import WingPPO
 from flysquirrel.learn.task import WingTaskEnv
@@ -43,11 +45,10 @@ from flysquirrel.runfolder import prepare
 from flysquirrel.sim.control import ControllerState
 from flysquirrel.sim.dynamics import VehicleState
 from flysquirrel.sim.flight import FlightState
+from flysquirrel.tasks.family import ManeuverDraw
 
-CHECKPOINT_KIND = "flysquirrel.train-checkpoint/4"
-"""/4: with the best validated snapshot; /3: the env's state with `speed_at_b`, without the wind."""
-VALIDATION_SEED_OFFSET = 10_000
-"""The validation draws are seeded by seed + this: disjoint from training (seed) and the test draws."""
+VALIDATION_SEED_OFFSET = seeds.VALIDATION
+"""The validation draws are seeded by seed + this (config/seeds.py): disjoint from training and the test draws."""
 RUN_FILES = ("checkpoint.pt", "policy.pt", "metrics.csv", "summary.json", "config.json", "tb")
 
 
@@ -87,7 +88,7 @@ def rsl_rl_config(cfg: TrainConfig) -> dict:
             "exploration_noise": cfg.exploration_noise,
             "noise_correlation_steps": cfg.noise_correlation_steps,
             "num_envs": cfg.num_envs,
-            "noise_seed": cfg.seed + 31,
+            "noise_seed": seeds.stream(cfg.seed, seeds.NOISE),
         },
     }
 
@@ -160,7 +161,8 @@ def train(
     torch.manual_seed(cfg.seed + rank)
     flight = flight or FlightConfig()
     flight = dataclasses.replace(flight, sim=dataclasses.replace(flight.sim, device=device))
-    drone = FlySquirrelVecEnv(task_env_config(cfg, cfg.num_envs), flight, seed=cfg.seed + 1000 * rank)
+    drone = FlySquirrelVecEnv(task_env_config(cfg, cfg.num_envs), flight,
+                              seed=seeds.stream(cfg.seed, seeds.TRAIN_RANK * rank))
     env = WingTaskEnv(drone, mode=cfg.mode, base=base, c_aux=cfg.resolved_c_aux, penalty_on=cfg.penalty_on)
     train_cfg = rsl_rl_config(cfg)
     train_cfg["multi_gpu"] = multi
@@ -170,33 +172,21 @@ def train(
         zero_last_layer(alg.get_policy())
     start_it, history, best = 0, [], None
     if checkpoint is not None:
-        alg.load(checkpoint["alg"], None, True)
-        env.load_state_dict(checkpoint["env"])
-        torch.set_rng_state(checkpoint["torch_rng"])
-        start_it, history, best = checkpoint["iteration"], checkpoint["history"], checkpoint["best"]
+        start_it, history, best = restore(checkpoint, alg, env)
     elif cfg.stagger:
         gen = torch.Generator(device=device)
-        gen.manual_seed(cfg.seed + 7 + rank)
+        gen.manual_seed(seeds.stream(cfg.seed, seeds.STAGGER + rank))
         with torch.inference_mode():
             env.stagger(gen)
     if multi:
         alg.broadcast_parameters()
 
-    writer = SummaryWriter(str(out / "tb"), purge_step=start_it) if rank == 0 else None
-    csv_path = out / "metrics.csv"
-    if rank == 0:
-        _rewrite_csv(csv_path, history)
+    desc = f"{cfg.mode} T={cfg.duration_s}" if cfg.task_name == "brake" else f"{cfg.mode} {cfg.task}"
+    logger = TrainLogger(out, rank=rank, history=history, start_it=start_it, total=cfg.iterations, desc=desc,
+                         progress=progress, log=log)
     obs = env.get_observations()
     alg.train_mode()
     t_start = time.perf_counter()
-    bar = tqdm(
-        total=cfg.iterations,
-        initial=start_it,
-        disable=not progress or rank != 0,
-        desc=f"{cfg.mode} T={cfg.duration_s}" if cfg.task == "paper" else f"{cfg.mode} {cfg.task}",
-        unit="it",
-        dynamic_ncols=True,
-    )
     row: dict = history[-1] if history else {}
     for it in range(start_it, cfg.iterations):
         validation: dict = {}
@@ -223,54 +213,39 @@ def train(
         if best is not None:
             row["best_val_return"], row["best_iteration"] = best["val_return"], float(best["iteration"])
         history.append(row)
-        if rank == 0:
-            _append_csv(csv_path, row)
-            for k, v in row.items():
-                if k != "iteration" and isinstance(v, float) and math.isfinite(v):
-                    writer.add_scalar(_tb_name(k), v, it)
-            bar.set_postfix(
-                ret=f"{row['return']:.2f}", vB=f"{row['v_B']:.2f}", vE=f"{row['v_E']:.2f}",
-                dv=f"{row['decreased_velocity']:.3f}", refresh=False,
-            )
-            bar.update(1)
-            if log is not None and (done_it % max(1, cfg.iterations // 10) == 0 or done_it == cfg.iterations):
-                log(progress_line(done_it, cfg.iterations, row, time.perf_counter() - t_start))
-            if done_it % cfg.save_interval == 0 or done_it == cfg.iterations:
-                state = {
-                    "kind": CHECKPOINT_KIND,
-                    "config": dataclasses.asdict(cfg),
-                    "iteration": done_it,
-                    "history": history,
-                    "alg": alg.save(),
-                    "env": env.state_dict(),
-                    "torch_rng": torch.get_rng_state(),
-                    "best": best,
-                }
-                atomic_save(state, ckpt_path)
-    bar.close()
+        logger.iteration(it, row)
+        if rank == 0 and (done_it % cfg.save_interval == 0 or done_it == cfg.iterations):
+            save_checkpoint(ckpt_path, cfg=cfg, iteration=done_it, history=history, alg=alg, env=env, best=best)
+    logger.close_bar()
     final_validation = None
     if rank == 0 and cfg.eval_every:  # the last iterate is a candidate too
         final_validation = validate(snapshot_policy(alg, cfg, base), cfg, flight)
         best = _better(best, final_validation, cfg.iterations, alg, cfg, base)
     wall = time.perf_counter() - t_start
+    logger.close()
     if rank == 0:
-        writer.close()
-        last = snapshot_policy(alg, cfg, base).cpu()
-        meta = {"last": row, "iterations": cfg.iterations}
-        save_wing_policy(last, out / "policy_last.pt", metrics={**meta, "snapshot": "last"})
-        if cfg.select_best and best is not None:
-            chosen = {"snapshot": "best", "iteration": best["iteration"], "val_return": best["val_return"]}
-            atomic_save({**best["policy"], "metrics": {**meta, **chosen}}, out / "policy.pt")
-        else:
-            chosen = {"snapshot": "last", "iteration": cfg.iterations,
-                      "val_return": final_validation["val_return"] if final_validation else None}
-            save_wing_policy(last, out / "policy.pt", metrics={**meta, **chosen})
-        summary = {"config": dataclasses.asdict(cfg), "iterations": cfg.iterations, "wall_s": wall, "last": row,
-                   "final_validation": final_validation, "policy": chosen}
-        write_json(out / "summary.json", summary)
+        _write_policies(out, alg, cfg, base, best, final_validation, row, wall)
     if multi and torch.distributed.is_initialized():
         torch.distributed.destroy_process_group()
     return TrainResult(out=out, iterations=cfg.iterations, wall_s=wall, last=row, history=history)
+
+
+def _write_policies(out: Path, alg, cfg: TrainConfig, base, best: dict | None, final_validation: dict | None,
+                    row: dict, wall: float) -> None:
+    """policy_last.pt, policy.pt (the best validated snapshot, or the last with select_best off) and summary.json."""
+    last = snapshot_policy(alg, cfg, base).cpu()
+    meta = {"last": row, "iterations": cfg.iterations}
+    save_wing_policy(last, out / "policy_last.pt", metrics={**meta, "snapshot": "last"})
+    if cfg.select_best and best is not None:
+        chosen = {"snapshot": "best", "iteration": best["iteration"], "val_return": best["val_return"]}
+        atomic_save({**best["policy"], "metrics": {**meta, **chosen}}, out / "policy.pt")
+    else:
+        chosen = {"snapshot": "last", "iteration": cfg.iterations,
+                  "val_return": final_validation["val_return"] if final_validation else None}
+        save_wing_policy(last, out / "policy.pt", metrics={**meta, **chosen})
+    summary = {"config": dataclasses.asdict(cfg), "iterations": cfg.iterations, "wall_s": wall, "last": row,
+               "final_validation": final_validation, "policy": chosen}
+    write_json(out / "summary.json", summary)
 
 
 VALIDATION_KEYS = ("val_return", "val_v_B", "val_decreased_velocity", "val_mean_action_accel",
@@ -284,7 +259,7 @@ def task_env_config(cfg: TrainConfig, num_envs: int, *, max_episode_steps: bool 
     return EnvConfig(
         num_envs=num_envs, durations_s=(cfg.duration_s,), randomize_coefs=cfg.randomize_coefs,
         max_episode_steps=cfg.max_episode_steps if max_episode_steps else None,
-        maneuvers=ManeuverConfig() if cfg.task == "generalist" else None,
+        maneuvers=ManeuverConfig() if cfg.task_name == "family" else None,
     )
 
 
@@ -293,11 +268,12 @@ def snapshot_policy(alg, cfg: TrainConfig, base) -> WingPolicy:
     frozen, on the actor's device."""
     actor = alg.get_policy()
     obs_dim = actor.obs_normalizer._mean.numel()
+    history = task_env_config(cfg, 1).history  # the task's: what the env stacked
     return frozen(WingPolicy(
         mode=cfg.mode, c_aux=cfg.resolved_c_aux, mlp=copy.deepcopy(actor.mlp),
         obs_mean=actor.obs_normalizer._mean.detach().clone(), obs_std=actor.obs_normalizer._std.detach().clone(),
-        obs_eps=actor.obs_normalizer.eps, base=base, duration_s=cfg.duration_s if cfg.task == "paper" else None,
-        hidden_dims=cfg.hidden_dims, activation=cfg.activation, state_dim=obs_dim // HISTORY,
+        obs_eps=actor.obs_normalizer.eps, base=base, duration_s=cfg.duration_s if cfg.task_name == "brake" else None,
+        hidden_dims=cfg.hidden_dims, activation=cfg.activation, state_dim=obs_dim // history, history=history,
     ))
 
 
@@ -408,55 +384,6 @@ def _iteration_row(it: int, env, alg, losses: dict, *, collect_s: float, update_
     row["collect_s"], row["update_s"] = collect_s, update_s
     row["env_s"], row["base_s"] = env.env_time_s, env.base_time_s
     return row
-
-
-def progress_line(done_it: int, iterations: int, row: dict, elapsed_s: float) -> str:
-    """The log line of an iteration: the last finished episodes' metrics, or, before any episode has finished (a
-    smoke run's rollouts are shorter than an episode), the reward per step of the iteration's rollout."""
-    head = f"iteration {done_it}/{iterations}: "
-    if math.isfinite(row.get("return", math.nan)):
-        body = (f"return {row['return']:.3f}, v_B {row['v_B']:.3f}, v_B - v_E {row['decreased_velocity']:.3f} m/s")
-    else:
-        terms = {k.removeprefix("reward_"): v for k, v in row.items() if k.startswith("reward_")}
-        body = (f"no episode finished yet; reward per step {sum(terms.values()):.4f} ("
-                + ", ".join(f"{k} {v:.4f}" for k, v in terms.items()) + ")")
-    return f"{head}{body}, {elapsed_s:.0f} s"
-
-
-def _tb_name(key: str) -> str:
-    for prefix, group in (("loss_", "Loss/"), ("reward_", "Reward/")):
-        if key.startswith(prefix):
-            return group + key[len(prefix):]
-    if key.endswith("_s"):
-        return "Perf/" + key
-    return "Episode/" + key
-
-
-def _rewrite_csv(path: Path, history: list[dict]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", newline="") as f:
-            if history:
-                w = csv.DictWriter(f, fieldnames=list(history[0]))
-                w.writeheader()
-                w.writerows(history)
-
-
-def _append_csv(path: Path, row: dict) -> None:
-    new = not path.exists() or path.stat().st_size == 0
-    with open(path, "a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(row))
-        if new:
-            w.writeheader()
-        w.writerow(row)
-
-
-def read_metrics(path: Path, keys=("iteration", "return", "decreased_velocity", "v_B", "mean_action_accel")
-                 ) -> dict[str, list[float]]:
-    """Columns of a run's metrics.csv (the ones present among `keys`)."""
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    return {k: [float(r[k]) for r in rows] for k in keys if rows and k in rows[0]}
 
 
 def run_config(cfg: TrainConfig, base_path: Path | None, flight: FlightConfig = FlightConfig()) -> dict:

@@ -35,8 +35,11 @@ from flysquirrel.config import (
     TrainConfig,
     TrajectoryConfig,
     get_preset,
+    seeds,
 )
 from flysquirrel.demos.generate import generate_demos
+from flysquirrel.demos.importer import flight_name
+from flysquirrel.demos.mocap import read_action_csv
 from flysquirrel.demos.pilot import SyntheticPilot, draw_pilots, fly_pilots
 from flysquirrel.eval.controllers import fixed_factory, policy_factory, schedule_factory
 from flysquirrel.eval.evaluate import NOMINAL, evaluate, fly_blocks, nominal_flights
@@ -44,7 +47,7 @@ from flysquirrel.eval.oracle import fly_schedules, search
 from flysquirrel.io import save_npz, write_json
 from flysquirrel.learn.policy import load_wing_policy
 from flysquirrel.learn.pretrain import can_resume, pretrain
-from flysquirrel.learn.train import VALIDATION_SEED_OFFSET, checkpoint_resumable, read_metrics, train
+from flysquirrel.learn.train import checkpoint_resumable, read_metrics, train
 from flysquirrel.learn.vae import load_base_policy
 from flysquirrel.plots.actions import plot_wing_actions
 from flysquirrel.plots.animation import render_flight_gif
@@ -106,10 +109,18 @@ def read_json(path: Path) -> dict:
 # ---------------------------------------------------------------------------------- learning
 
 
+def demos_settings(spec: RunSpec) -> dict:
+    """Everything the demos stage reads besides the flight config (its configs whole, the pilots' and the
+    augmentation's defaults included): the stage runs from it and its cache key is derived from it, so a
+    changed default reruns the demonstrations."""
+    return {"seed": spec.seed, "pilot": PilotConfig(seed=spec.seed),
+            "augment": AugmentConfig(copies=spec.preset.copies, seed=spec.seed),
+            "durations_s": paper.DURATIONS_S, "flights_per_duration": paper.DEMO_FLIGHTS_PER_DURATION}
+
+
 def demos_stage(spec: RunSpec, log: Log) -> list[Path]:
     out = spec.out / "demos"
-    summary = generate_demos(out, seed=spec.seed, augment=AugmentConfig(copies=spec.preset.copies, seed=spec.seed),
-                             flight=spec.flight, force=True)
+    summary = generate_demos(out, **demos_settings(spec), flight=spec.flight, force=True)
     log(f"{summary['num_trajectories']} trajectories ({summary['num_flights']} flights) in "
         f"{summary['wall_s']['total_s']:.1f} s -> {summary['path']}")
     return [out / "demos.h5", out / "manifest.json"]
@@ -196,9 +207,14 @@ def pilot_factory(duration_s: float, seed: int, flight: FlightConfig):
     return make
 
 
-def pilot_schedules(duration_s: float, seed: int, flight: FlightConfig) -> list[np.ndarray]:
-    """The pilots' recorded wing actions for this duration (the demos' flights, re-flown from the same
-    seed: the recordings of 2.6 s start at B, the drone's own action log covers the whole flight)."""
+def pilot_schedules(duration_s: float, seed: int, flight: FlightConfig, *, mocap: Path | None = None
+                    ) -> list[np.ndarray]:
+    """The pilots' recorded wing actions for this duration: the drone logs `<T>_f<k>_actions.csv` the demos stage
+    wrote into `mocap` (whole flights, also for the 2.6 s takes that start at B; written at full precision, so
+    the replay is the flight's own), or, without that folder, the demos' flights re-flown from the same seed."""
+    if mocap is not None and Path(mocap).is_dir():
+        return [read_action_csv(Path(mocap) / f"{flight_name(duration_s, k)}_actions.csv")[1]
+                for k in range(1, PILOT_FLIGHTS + 1)]
     flights = fly_pilots(paper.DURATIONS_S, PILOT_FLIGHTS, PilotConfig(seed=seed), seed=seed, flight=flight)
     return [f.wing_cmd for f in flights if abs(f.duration_s - duration_s) < 1e-9]
 
@@ -211,17 +227,17 @@ def oracle_stage(spec: RunSpec, duration_s: float, log: Log) -> list[Path]:
     """The best step schedule for the nominal drone and for randomized drones (validation draws, seed + 1000:
     the test draws of the evaluation are others), `eval.oracle.search`."""
     preset, seed, flight = spec.preset, spec.seed, spec.flight
-    nominal = search(duration_s, episodes=1, randomize=False, seed=seed + 1000, coarse=preset.oracle_coarse,
-                     flight=flight)
+    nominal = search(duration_s, episodes=1, randomize=False, seed=seeds.stream(seed, seeds.ORACLE),
+                     coarse=preset.oracle_coarse, flight=flight)
     log(f"nominal drone: open at t_B {nominal['open_rel_b_s']:+.4f} s, R {nominal['return']['mean']:.3f}")
-    randomized = search(duration_s, episodes=preset.oracle_episodes, seed=seed + 1000, coarse=preset.oracle_coarse,
-                        flight=flight)
+    randomized = search(duration_s, episodes=preset.oracle_episodes, seed=seeds.stream(seed, seeds.ORACLE),
+                        coarse=preset.oracle_coarse, flight=flight)
     log(f"randomized ({preset.oracle_episodes} drones): open at t_B {randomized['open_rel_b_s']:+.4f} s, "
         f"R {randomized['return']['mean']:.3f}")
     # the oracle's return on each training seed's validation draws: the dashed line of the learning curves
     validation = {}
     for k in range(preset.seeds):
-        val_seed = seed + k + VALIDATION_SEED_OFFSET
+        val_seed = seeds.stream(seed + k, seeds.VALIDATION)
         returns = fly_schedules(np.asarray([randomized["schedule"]]), duration_s=duration_s,
                                 episodes=preset.train.eval_episodes, seed=val_seed, flight=flight,
                                 randomize=True, reward=RewardConfig())
@@ -245,7 +261,7 @@ def evaluate_stage(spec: RunSpec, duration_s: float, log: Log) -> list[Path]:
         AFTER_B: fixed_factory("after-b"),
         ORACLE: schedule_factory(np.asarray(oracle["schedule"])),
     }
-    recorded = pilot_schedules(duration_s, seed, flight)
+    recorded = pilot_schedules(duration_s, seed, flight, mocap=spec.out / "demos" / "mocap")
     schedules = {f"pilot recording {i + 1}": s for i, s in enumerate(recorded)}
     logs: dict = {}
     result = evaluate(controllers, duration_s=duration_s, episodes=preset.episodes, seed=seed, schedules=schedules,
