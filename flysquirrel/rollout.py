@@ -19,10 +19,12 @@ import torch
 from torch import Tensor
 
 from flysquirrel.config import EnvConfig, FlightConfig
-from flysquirrel.env import FlySquirrelVecEnv
-from flysquirrel.errors import ConfigError, DataError
+from flysquirrel.env import FlySquirrelVecEnv, dense_terms, sparse_terms
+from flysquirrel.errors import ConfigError, DataError, SimulationError
 from flysquirrel.io import save_npz
+from flysquirrel.sim import multistep
 from flysquirrel.sim.flight import FlightState, reference_at
+from flysquirrel.sim.multistep import OpenLoopWings
 from flysquirrel.sim.rotation import euler_from_quat
 
 WingController = Callable[[Tensor, Tensor], Tensor]
@@ -150,15 +152,31 @@ class FlightLog:
                             "written by `flysquirrel reproduce`") from None
 
 
+def open_loop(ctrl: WingController, spec: Callable[[], OpenLoopWings]) -> WingController:
+    """ctrl, marked as tensor code of the step counter alone: `spec()` (called after the reset) is the same
+    controller as an `OpenLoopWings`, which `fly_episode` flies many steps per call (sim.multistep)."""
+    ctrl.open_loop = spec
+    return ctrl
+
+
+def _window(env, open_at: Tensor, close_at: Tensor) -> OpenLoopWings:
+    n = env.num_envs
+    return OpenLoopWings(open_at=torch.as_tensor(open_at, device=env.device).expand(n).contiguous(),
+                         close_at=torch.as_tensor(close_at, device=env.device).expand(n).contiguous(), dtype=env.dtype)
+
+
 def fixed_wings(mode: str, env: FlySquirrelVecEnv) -> WingController:
     """'folded' (0), 'open' (1) or 'after-b' (0 until t_B, then 1)."""
+    never = torch.tensor(NEVER)
     if mode == "folded":
-        return lambda obs, step: torch.zeros(env.num_envs, device=env.device, dtype=env.dtype)
+        return open_loop(lambda obs, step: torch.zeros(env.num_envs, device=env.device, dtype=env.dtype),
+                         lambda: _window(env, never, never))
     if mode == "open":
-        return lambda obs, step: torch.ones(env.num_envs, device=env.device, dtype=env.dtype)
+        return open_loop(lambda obs, step: torch.ones(env.num_envs, device=env.device, dtype=env.dtype),
+                         lambda: _window(env, -never, never))
     if mode == "after-b":
         step_at_b = env.model.step_at_b[env.fs.dur_idx]
-        return lambda obs, step: (step >= step_at_b).to(env.dtype)
+        return open_loop(lambda obs, step: (step >= step_at_b).to(env.dtype), lambda: _window(env, step_at_b, never))
     raise ConfigError(f"unknown fixed wing mode {mode!r}; use one of {', '.join(FIXED_MODES)}")
 
 
@@ -173,7 +191,11 @@ def schedule_wings(schedule: np.ndarray, env: FlySquirrelVecEnv) -> WingControll
         idx = step.clamp(max=k - 1).unsqueeze(-1)
         return sched.gather(1, idx).squeeze(-1)
 
-    return ctrl
+    def spec() -> OpenLoopWings:
+        zero = torch.zeros(env.num_envs, dtype=torch.long, device=env.device)
+        return OpenLoopWings(open_at=zero, close_at=zero, table=sched.contiguous(), dtype=env.dtype)
+
+    return open_loop(ctrl, spec)
 
 
 def policy_wings(policy, env: FlySquirrelVecEnv) -> WingController:
@@ -191,9 +213,18 @@ def policy_wings(policy, env: FlySquirrelVecEnv) -> WingController:
 
 
 def fly_episode(
-    env: FlySquirrelVecEnv, wings: WingController, *, seed: int | None = None, record: bool = True
+    env: FlySquirrelVecEnv, wings: WingController, *, seed: int | None = None, record: bool = True,
+    fast: bool = True, steps_per_call: int = multistep.DEFAULT_CHUNK, compile: bool = False,
 ) -> tuple[EpisodeMetrics, FlightLog | None]:
-    """Reset, fly until every env finished its first episode, return per-env metrics and the log."""
+    """Reset, fly until every env finished its first episode, return per-env metrics and the log.
+
+    fast: an open-loop controller (`open_loop`: the fixed modes, schedules, relative windows) on the env
+    itself flies `steps_per_call` steps per call (`fly_open_loop`): the same metrics and log, bit for bit
+    eager (tests/test_rollout_fast.py); compile=True compiles that chunk (worth it for long runs only: it
+    compiles once per batch size and controller kind). Any other controller steps the env one step per call.
+    """
+    if fast and _fast_path_applies(env, wings, record):
+        return fly_open_loop(env, wings, seed=seed, record=record, steps_per_call=steps_per_call, compile=compile)
     obs, _ = env.reset(seed=seed)
     n = env.num_envs
     steps = int(env.model.num_steps[env.fs.dur_idx].max())
@@ -250,6 +281,88 @@ def fly_episode(
         episode_return=ret.cpu().numpy(),
     )
     return metrics, (_stack(frames, env.model.dt_s) if record else None)
+
+
+def _fast_path_applies(env, wings: WingController, record: bool) -> bool:
+    """The env's own step (not a subclass' or a block view's) and a controller marked `open_loop`; with a log,
+    every env must end at the same step (the one-step path logs the autoreset episodes past an early end)."""
+    if getattr(wings, "open_loop", None) is None or type(env) is not FlySquirrelVecEnv:
+        return False
+    if not record:
+        return True
+    limit = _limit(env)
+    return bool((limit == limit[0]).all())
+
+
+def _limit(env: FlySquirrelVecEnv) -> Tensor:
+    m = env.cfg.max_episode_steps
+    return env.end_step if m is None else env.end_step.clamp(max=m)
+
+
+def fly_open_loop(env: FlySquirrelVecEnv, wings: WingController, *, seed: int | None = None, record: bool = True,
+                  steps_per_call: int = multistep.DEFAULT_CHUNK, compile: bool = False,
+                  ) -> tuple[EpisodeMetrics, FlightLog | None]:
+    """`fly_episode` of an `open_loop` controller, `steps_per_call` control steps per call (sim.multistep),
+    without the env's observation, reset and per-step host sync. The env is reset and left at the state of
+    the last step flown (no autoreset: finished envs fly on in the rest past their reference)."""
+    env.reset(seed=seed)
+    ol = wings.open_loop()
+    n = env.num_envs
+    steps = int(env.model.num_steps[env.fs.dur_idx].max())
+    t_b = np.array([env.model.times[int(i)].t_b for i in env.fs.dur_idx.cpu()])
+    spec = multistep.EpisodeSpec(
+        step_at_b=env.step_at_b, end_step=env.end_step, limit=_limit(env), coef_scale=env.coef_scale,
+        wind_fn=env.wind_at, reward_fn=dense_terms if env.cfg.reward.form == "dense" else sparse_terms,
+        reward=env.cfg.reward,
+    )
+    chunk = multistep.build_rollout_fn(env.model, steps=steps_per_call, compile=compile, record=record)
+    carry = multistep.RolloutCarry.initial(env.fs, env.prev_action, env.speed_at_b)
+    frames: list[dict[str, Tensor]] = [_frame(env, env.fs)] if record else []
+
+    def check(c: multistep.RolloutCarry) -> None:
+        bad = multistep.nonfinite_envs(c)
+        if bool(bad.any()):
+            ids = bad.nonzero().flatten().tolist()
+            raise SimulationError(f"non-finite state in env ids {ids[:20]} before step {int(c.fs.step.max())}; "
+                                  "check the config (gains, dt, substeps)")
+
+    logs: list[dict[str, Tensor]] = []
+    carry = multistep.fly_chunks(chunk, carry, ol, spec, max_steps=steps, steps_per_call=steps_per_call,
+                                 on_log=logs.append if record else None, check=check)
+    env.fs, env.prev_action, env.speed_at_b = carry.fs, carry.prev_action, carry.speed_at_b
+    opened = carry.first_open.cpu().numpy()
+    t_open = np.where(opened >= 0, opened * env.model.dt_s, np.nan)
+    n_steps = carry.n_steps
+    metrics = EpisodeMetrics(
+        v_B=carry.v_b.cpu().numpy(), v_E=carry.v_e.cpu().numpy(), decreased_velocity=carry.decreased_velocity.cpu().numpy(),
+        t_B=t_b,
+        saturation_fraction=(carry.sat_count / n_steps).cpu().numpy(),
+        pitch_rmse_deg=np.degrees(torch.sqrt(carry.sq_err / n_steps).cpu().numpy()),
+        mean_action_accel=(carry.accel_action_sum / env.step_at_b.to(env.dtype)).cpu().numpy(),
+        opening_time_rel_b_s=t_open - t_b,
+        episode_return=carry.ret.cpu().numpy(),
+    )
+    if not record:
+        return metrics, None
+    flown = int(n_steps.max())  # every env ends at that step (_fast_path_applies)
+    return metrics, _log_of_chunks(frames[0], logs, flown, env.model.dt_s)
+
+
+def _log_of_chunks(first: dict[str, Tensor], logs: list[dict[str, Tensor]], flown: int, dt_s: float) -> FlightLog:
+    """The FlightLog of the initial frame and the chunks' stacked logs (N, K, ...), cut at `flown` steps."""
+
+    def cat(key: str) -> np.ndarray:
+        return torch.cat([log[key] for log in logs], dim=1)[:, :flown].cpu().numpy()
+
+    def states(key: str) -> np.ndarray:
+        return np.concatenate((first[key].unsqueeze(1).cpu().numpy(), cat(key)), axis=1)
+
+    return FlightLog(
+        time_s=np.arange(flown + 1) * dt_s,
+        pos_w=states("pos_w"), vel_w=states("vel_w"), quat_wb=states("quat_wb"), pitch=states("pitch"),
+        pitch_ref=states("pitch_ref"), thrust_n=states("thrust_n"), opening=states("opening"),
+        wing_cmd=cat("wing_cmd"), saturated=cat("saturated"),
+    )
 
 
 def _pitch_error(env: FlySquirrelVecEnv, fs: FlightState) -> Tensor:
@@ -317,7 +430,11 @@ def relative_wings(env, open_rel_b: Tensor, close_rel_d: Tensor) -> WingControll
         idx = env.fs.dur_idx
         return ((step >= env.model.step_at_b[idx] + open_rel_b) & (step < at_d[idx] + close_rel_d)).to(env.dtype)
 
-    return ctrl
+    def spec() -> OpenLoopWings:  # the first episode's reference (read after the reset)
+        idx = env.fs.dur_idx
+        return _window(env, env.model.step_at_b[idx] + open_rel_b, at_d[idx] + close_rel_d)
+
+    return open_loop(ctrl, spec)
 
 
 def fly_relative(open_rel_b: np.ndarray, close_rel_d: np.ndarray, *, env_cfg: EnvConfig, seed: int,
