@@ -112,9 +112,11 @@ def test_non_open_loop_controller_takes_the_one_step_path():
     assert calls[0] == (6, 36) and len(calls) == 264  # (0.6 + 0.5) s x 240 Hz, one call per step
 
 
-def test_fast_path_raises_on_a_non_finite_state():
-    flight = FlightConfig()
-    flight = dataclasses.replace(flight, sim=dataclasses.replace(flight.sim, control_dt_s=0.5))  # blows up
-    env = FlySquirrelVecEnv(dataclasses.replace(BASE, durations_s=(5.0,)), flight, seed=5)
-    with pytest.raises(SimulationError, match="non-finite"):
-        fly_episode(env, fixed_wings("open", env), seed=7, record=False)
+@pytest.mark.parametrize("fast", [False, True])
+def test_both_paths_raise_on_a_non_finite_state_with_its_env(fast):
+    env = FlySquirrelVecEnv(BASE, seed=5)
+    nan_wind = torch.zeros(6, 3)
+    nan_wind[1, 0] = float("nan")  # env 1 flies into a non-finite air velocity
+    env.wind_at = lambda step: nan_wind
+    with pytest.raises(SimulationError, match=r"env ids \[1\]"):
+        fly_episode(env, fixed_wings("open", env), seed=7, record=False, fast=fast)
