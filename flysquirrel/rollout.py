@@ -307,7 +307,6 @@ def fly_open_loop(env: FlySquirrelVecEnv, wings: WingController, *, seed: int | 
     the last step flown (no autoreset: finished envs fly on in the rest past their reference)."""
     env.reset(seed=seed)
     ol = wings.open_loop()
-    n = env.num_envs
     steps = int(env.model.num_steps[env.fs.dur_idx].max())
     t_b = np.array([env.model.times[int(i)].t_b for i in env.fs.dur_idx.cpu()])
     spec = multistep.EpisodeSpec(
@@ -334,7 +333,8 @@ def fly_open_loop(env: FlySquirrelVecEnv, wings: WingController, *, seed: int | 
     t_open = np.where(opened >= 0, opened * env.model.dt_s, np.nan)
     n_steps = carry.n_steps
     metrics = EpisodeMetrics(
-        v_B=carry.v_b.cpu().numpy(), v_E=carry.v_e.cpu().numpy(), decreased_velocity=carry.decreased_velocity.cpu().numpy(),
+        v_B=carry.v_b.cpu().numpy(), v_E=carry.v_e.cpu().numpy(),
+        decreased_velocity=carry.decreased_velocity.cpu().numpy(),
         t_B=t_b,
         saturation_fraction=(carry.sat_count / n_steps).cpu().numpy(),
         pitch_rmse_deg=np.degrees(torch.sqrt(carry.sq_err / n_steps).cpu().numpy()),

@@ -14,7 +14,9 @@ one core, a thread pool could only time-slice it (unpinned at N = 4096 the step 
 crazyflow pins JAX and MuJoCo versions of its own, so its worker may run under another interpreter
 (`crazyflow_python`): it is this file run as a script with `python -P` (no flysquirrel, no torch, no
 PYTHONPATH needed; `-P` keeps this folder off sys.path), hence only the standard library at the top.
-`python -m flysquirrel.bench.compare crazyflow N SECONDS` runs the same worker (prints one JSON line).
+`python -m flysquirrel.bench.compare crazyflow N SECONDS [K]` runs the same worker (prints one JSON line).
+With `--steps-per-call K` every round also flies K steps per call on both sides (flysquirrel's compiled
+multi-step call against crazyflow's `sim.step(K)`), in the same interleaved order.
 """
 
 from __future__ import annotations
@@ -40,8 +42,9 @@ INSTALL_HINT = "pip install -e '.[compare]' (crazyflow==0.4.0) or pass --crazyfl
 _WINDOW_S = 0.2  # measuring window, s; the median window rate is the result (as in bench/sim_worker.py)
 
 
-def crazyflow_worker(num_envs: int, seconds: float) -> dict:
-    """env-steps/s of crazyflow's attitude-controlled 240 Hz step, one `sim.step()` per control period.
+def crazyflow_worker(num_envs: int, seconds: float, steps_per_call: int = 1) -> dict:
+    """env-steps/s of crazyflow's attitude-controlled 240 Hz step, `sim.step(steps_per_call)` per call (1: one
+    call per control period; K > 1: crazyflow's own multi-step call, a jax.lax.scan of K steps in one jit).
 
     Warm-up (JIT) excluded; every window ends with `jax.block_until_ready` on the state, so the
     asynchronously dispatched steps are all counted as done. Imports only jax and crazyflow."""
@@ -57,20 +60,21 @@ def crazyflow_worker(num_envs: int, seconds: float) -> dict:
     hover_n = float(sim.data.params.mass[0]) * 9.81
     sim.attitude_control(jnp.zeros((num_envs, 1, 4)).at[..., 3].set(hover_n))
 
+    k = steps_per_call
     t0 = time.perf_counter()
     for _ in range(3):  # warm-up (and JIT compilation)
-        sim.step()
+        sim.step(k)
     jax.block_until_ready(sim.data.states)
     warmup_s = time.perf_counter() - t0
 
-    rates, cpu_rates, total_steps = [], [], 0
+    rates, cpu_rates, total_steps, calls = [], [], 0, max(1, 10 // k)
     t_start = time.perf_counter()
     while time.perf_counter() - t_start < seconds or len(rates) < 3:
         steps, w0, c0 = 0, time.perf_counter(), time.process_time()
         while time.perf_counter() - w0 < _WINDOW_S:
-            for _ in range(10):
-                sim.step()
-            steps += 10
+            for _ in range(calls):
+                sim.step(k)
+            steps += calls * k
         jax.block_until_ready(sim.data.states)
         rates.append(num_envs * steps / (time.perf_counter() - w0))
         cpu_rates.append(num_envs * steps / max(time.process_time() - c0, 1e-9))
@@ -78,6 +82,7 @@ def crazyflow_worker(num_envs: int, seconds: float) -> dict:
     median = statistics.median(rates)
     return {
         "num_envs": num_envs,
+        "steps_per_call": k,
         "env_steps_per_s": median,
         "env_steps_per_s_best": max(rates),
         "step_us": num_envs / median * 1e6,
@@ -123,17 +128,22 @@ def _run_pinned(cmd: list[str], env: dict[str, str], what: str, cwd: str | None 
 
 
 def bench_compare(
-    *, num_envs: int = 4096, seconds: float = 3.0, rounds: int = 3, crazyflow_python: str | Path | None = None
+    *, num_envs: int = 4096, seconds: float = 3.0, rounds: int = 3, crazyflow_python: str | Path | None = None,
+    steps_per_call: int = 1,
 ) -> dict:
     """Median env-steps/s of flysquirrel's compiled default step and of crazyflow's, interleaved, one core.
 
-    ratio = flysquirrel / crazyflow (> 1: flysquirrel is faster). Each round starts both workers anew,
-    so each compiles again; only the measured windows count."""
+    ratio = flysquirrel / crazyflow (> 1: flysquirrel is faster), one call per control period on both sides.
+    steps_per_call K > 1: each round also runs K steps per call on both (flysquirrel's
+    `sim.multistep.build_multistep_fn`, K periods unrolled in one compiled graph; crazyflow's `sim.step(K)`),
+    reported under "multistep" with its own ratio. Each round starts every worker anew, so each compiles
+    again; only the measured windows count."""
     from flysquirrel.config import SimConfig
     from flysquirrel.errors import ConfigError
 
-    if num_envs < 1 or seconds <= 0 or rounds < 1:
-        raise ConfigError("bench compare needs --num-envs >= 1, --seconds > 0 and --rounds >= 1")
+    if num_envs < 1 or seconds <= 0 or rounds < 1 or steps_per_call < 1:
+        raise ConfigError("bench compare needs --num-envs >= 1, --seconds > 0, --rounds >= 1 and "
+                          "--steps-per-call >= 1")
     if PINNED_CPU not in os.sched_getaffinity(0):
         raise ConfigError(f"CPU {PINNED_CPU} is not available to this process (affinity {os.sched_getaffinity(0)})")
     python, version = crazyflow_interpreter(crazyflow_python)
@@ -151,25 +161,30 @@ def bench_compare(
     ]
     cf_cmd = [python, "-P", str(Path(__file__).resolve()), "crazyflow", str(num_envs), str(seconds)]
     cf_env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {XLA_SINGLE_THREAD}".strip()}
-    per_round = []
+    k = steps_per_call
+    per_round, multi_rounds = [], []
+
+    def pair(fs_k: list[str], cf_k: list[str], scratch: str) -> dict:
+        fs = _run_pinned(fs_cmd + fs_k, dict(os.environ), "flysquirrel")
+        cf = _run_pinned(cf_cmd + cf_k, cf_env, "crazyflow", cwd=scratch)
+        return {
+            "flysquirrel_env_steps_per_s": fs["env_steps_per_s"],
+            "crazyflow_env_steps_per_s": cf["env_steps_per_s"],
+            "flysquirrel_cpu_env_steps_per_s": fs["cpu_env_steps_per_s"],
+            "crazyflow_cpu_env_steps_per_s": cf["cpu_env_steps_per_s"],
+            "flysquirrel_warmup_s": fs["warmup_s"],
+            "crazyflow_warmup_s": cf["warmup_s"],
+            "finite": bool(fs["finite"] and cf["finite"]),
+        }
+
     with tempfile.TemporaryDirectory() as scratch:  # crazyflow's MuJoCo writes MUJOCO_LOG.TXT in its cwd
         for _ in range(rounds):
-            fs = _run_pinned(fs_cmd, dict(os.environ), "flysquirrel")
-            cf = _run_pinned(cf_cmd, cf_env, "crazyflow", cwd=scratch)
-            per_round.append(
-                {
-                    "flysquirrel_env_steps_per_s": fs["env_steps_per_s"],
-                    "crazyflow_env_steps_per_s": cf["env_steps_per_s"],
-                    "flysquirrel_cpu_env_steps_per_s": fs["cpu_env_steps_per_s"],
-                    "crazyflow_cpu_env_steps_per_s": cf["cpu_env_steps_per_s"],
-                    "flysquirrel_warmup_s": fs["warmup_s"],
-                    "crazyflow_warmup_s": cf["warmup_s"],
-                    "finite": bool(fs["finite"] and cf["finite"]),
-                }
-            )
+            per_round.append(pair([], [], scratch))
+            if k > 1:
+                multi_rounds.append(pair([str(k)], [str(k)], scratch))
 
-    def median(key: str) -> float:
-        return statistics.median(r[key] for r in per_round)
+    def median(key: str, rows: list[dict] = per_round) -> float:
+        return statistics.median(r[key] for r in rows)
 
     fs_median, cf_median = median("flysquirrel_env_steps_per_s"), median("crazyflow_env_steps_per_s")
     fs_cpu, cf_cpu = median("flysquirrel_cpu_env_steps_per_s"), median("crazyflow_cpu_env_steps_per_s")
@@ -185,6 +200,22 @@ def bench_compare(
     )
     if version != REFERENCE_VERSION:
         notes += f" crazyflow {version} is not the reference {REFERENCE_VERSION}."
+    multistep = None
+    if k > 1:
+        fs_k = median("flysquirrel_env_steps_per_s", multi_rounds)
+        cf_k = median("crazyflow_env_steps_per_s", multi_rounds)
+        multistep = {
+            "steps_per_call": k,
+            "flysquirrel_env_steps_per_s": fs_k,
+            "crazyflow_env_steps_per_s": cf_k,
+            "ratio": fs_k / cf_k,
+            "flysquirrel_speedup_over_one_step": fs_k / fs_median,
+            "crazyflow_speedup_over_one_step": cf_k / cf_median,
+            "rounds": multi_rounds,
+        }
+        notes += (f" multistep: {k} control periods per call on both sides (flysquirrel: "
+                  "sim.multistep.build_multistep_fn, the K steps unrolled in one compiled graph; crazyflow: "
+                  "sim.step(K), a jax.lax.scan in one jit), interleaved in the same rounds.")
     return {
         "num_envs": num_envs,
         "flysquirrel_env_steps_per_s": fs_median,
@@ -197,6 +228,7 @@ def bench_compare(
         "substeps": substeps,
         "pinned_cpu": PINNED_CPU,
         "crazyflow_version": version,
+        "multistep": multistep,
         "notes": notes,
     }
 
@@ -208,9 +240,11 @@ def run_compare(
     rounds: int = 3,
     crazyflow_python: str | Path | None = None,
     as_json: bool = False,
+    steps_per_call: int = 1,
 ) -> int:
     """`flysquirrel bench compare [--json]`: bench_compare, printed as JSON or as lines."""
-    r = bench_compare(num_envs=num_envs, seconds=seconds, rounds=rounds, crazyflow_python=crazyflow_python)
+    r = bench_compare(num_envs=num_envs, seconds=seconds, rounds=rounds, crazyflow_python=crazyflow_python,
+                      steps_per_call=steps_per_call)
     if as_json:
         print(json.dumps(r, indent=2))
         return 0
@@ -224,15 +258,19 @@ def run_compare(
         f"{r['flysquirrel_env_steps_per_s']:,.0f}, crazyflow {r['crazyflow_version']} "
         f"{r['crazyflow_env_steps_per_s']:,.0f} env-steps/s; flysquirrel / crazyflow = {r['ratio']:.2f}x"
     )
+    m = r["multistep"]
+    if m is not None:
+        print(f"{m['steps_per_call']} steps per call: flysquirrel {m['flysquirrel_env_steps_per_s']:,.0f}, crazyflow "
+              f"{m['crazyflow_env_steps_per_s']:,.0f} env-steps/s; flysquirrel / crazyflow = {m['ratio']:.2f}x")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
-    if len(args) != 3 or args[0] != "crazyflow":
-        print("usage: python -m flysquirrel.bench.compare crazyflow N SECONDS", file=sys.stderr)
+    if len(args) not in (3, 4) or args[0] != "crazyflow":
+        print("usage: python -m flysquirrel.bench.compare crazyflow N SECONDS [STEPS_PER_CALL]", file=sys.stderr)
         return 2
-    print(json.dumps(crazyflow_worker(int(args[1]), float(args[2]))))
+    print(json.dumps(crazyflow_worker(int(args[1]), float(args[2]), int(args[3]) if len(args) == 4 else 1)))
     return 0
 
 

@@ -26,30 +26,52 @@ MALLOC_TUNING = {
 
 
 def sim_worker(num_envs: int, substeps: int, mode: str, *, seconds: float, threads: int, device: str,
-               env: dict | None = None, prefix: Sequence[str] = ()) -> dict:
+               env: dict | None = None, prefix: Sequence[str] = (), steps_per_call: int = 1) -> dict:
     """One worker process: `prefix` (e.g. ("taskset", "-c", "0")) + python -m flysquirrel.bench.sim_worker."""
     cmd = [*prefix, sys.executable, "-m", "flysquirrel.bench.sim_worker", str(num_envs), str(substeps), mode,
-           str(seconds), str(threads), device]
+           str(seconds), str(threads), device, str(steps_per_call)]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if proc.returncode != 0:
         tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
-        raise RuntimeError(f"benchmark worker failed for N={num_envs}, substeps={substeps}, {mode}: {tail}")
+        raise RuntimeError(f"benchmark worker failed for N={num_envs}, substeps={substeps}, {mode}, "
+                           f"K={steps_per_call}: {tail}")
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def bench_sim(*, num_envs: Sequence[int], substeps: Sequence[int], modes: Sequence[str], seconds: float,
               threads: int = 1, device: str = "cpu", malloc_tuning: bool = False,
-              on_row: Callable[[dict], None] | None = None) -> list[dict]:
-    """One row per (mode, substeps, N), in that order; `on_row` sees each as it comes."""
-    if threads < 1 or seconds <= 0:
-        raise ConfigError("--threads must be >= 1 and --seconds > 0")
+              steps_per_call: Sequence[int] = (1,), on_row: Callable[[dict], None] | None = None) -> list[dict]:
+    """One row per (mode, substeps, N, K steps per call), in that order; `on_row` sees each as it comes.
+
+    With two or more K for one (mode, substeps, N), every row of it gets `overhead_us`: the fixed cost of a
+    call from the least-squares line call_us = overhead_us + K x per-step cost through those rows."""
+    if threads < 1 or seconds <= 0 or min(steps_per_call, default=0) < 1:
+        raise ConfigError("--threads and --steps-per-call must be >= 1 and --seconds > 0")
     env = {**os.environ, **(MALLOC_TUNING if malloc_tuning else {})}
     rows = []
     for mode in modes:
-        for k in substeps:
+        for sub in substeps:
             for n in num_envs:
-                row = sim_worker(n, k, mode, seconds=seconds, threads=threads, device=device, env=env)
-                rows.append(row)
-                if on_row is not None:
-                    on_row(row)
+                group = []
+                for k in steps_per_call:
+                    row = sim_worker(n, sub, mode, seconds=seconds, threads=threads, device=device, env=env,
+                                     steps_per_call=k)
+                    group.append(row)
+                    if len(set(steps_per_call)) > 1 and k == steps_per_call[-1]:
+                        fixed = call_overhead_us([r["steps_per_call"] for r in group], [r["call_us"] for r in group])
+                        for r in group:
+                            r["overhead_us"] = fixed
+                    rows.append(row)
+                    if on_row is not None:
+                        on_row(row)
     return rows
+
+
+def call_overhead_us(steps_per_call: Sequence[int], call_us: Sequence[float]) -> float:
+    """The intercept of the least-squares line call_us = a + b K: the cost of a call that flies no step.
+
+    E.g. K = 1, 8 at 300 and 650 us per call: b = 350 / 7 = 50 us per step, a = 300 - 50 = 250 us."""
+    k = [float(x) for x in steps_per_call]
+    mk, mc = sum(k) / len(k), sum(call_us) / len(call_us)
+    b = sum((x - mk) * (y - mc) for x, y in zip(k, call_us, strict=True)) / sum((x - mk) ** 2 for x in k)
+    return mc - b * mk

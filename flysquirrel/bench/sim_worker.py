@@ -1,9 +1,11 @@
 """Worker of `flysquirrel bench sim` (`bench.sim`): one configuration in its own process, prints one JSON line.
 
-usage: python -m flysquirrel.bench.sim_worker N SUBSTEPS eager|compiled SECONDS THREADS DEVICE
+usage: python -m flysquirrel.bench.sim_worker N SUBSTEPS eager|compiled SECONDS THREADS DEVICE [STEPS_PER_CALL]
 
 The step is `build_step_fn(model, compile=...)` of the default flight model, as the env uses it, from
-a perturbed start (moving, tilted, wings half open) so that the aero and the clipping are exercised.
+a perturbed start (moving, tilted, wings half open) so that the aero and the clipping are exercised;
+with STEPS_PER_CALL K > 1, `sim.multistep.build_multistep_fn`: K control periods in one call (one graph).
+call_us is the wall time of one call (K steps); at N = 1 it is nearly all the fixed cost of a call.
 Throughput is measured in windows of ~0.2 s; on a shared machine the median window is the typical
 speed, the best window the least disturbed one, and the CPU-time rate (env-steps per second of
 process CPU time, user + system) the one that other processes' time slices do not dilute. Peak
@@ -25,10 +27,12 @@ _WINDOW_S = 0.2
 def main() -> None:
     n, substeps, mode, seconds, threads, device = sys.argv[1:7]
     n, substeps, seconds, threads = int(n), int(substeps), float(seconds), int(threads)
+    k = int(sys.argv[7]) if len(sys.argv) > 7 else 1
     import torch
 
     from flysquirrel.config import FlightConfig, SimConfig
     from flysquirrel.sim.flight import FlightModel, FlightState, build_step_fn
+    from flysquirrel.sim.multistep import build_multistep_fn
     from flysquirrel.sim.rotation import component_major, quat_exp
 
     torch.set_num_threads(threads)
@@ -46,7 +50,13 @@ def main() -> None:
     wing = torch.full((n,), 0.5, device=device)
     coef = component_major(torch.ones(n, 2, device=device))
     wind = component_major(torch.zeros(n, 3, device=device))
-    step = build_step_fn(model, compile=mode == "compiled")
+    if k == 1:
+        step = build_step_fn(model, compile=mode == "compiled")
+    else:
+        multi = build_multistep_fn(model, steps=k, compile=mode == "compiled")
+
+        def step(fs, wing, coef, wind):
+            return multi(fs, wing, coef, wind), None, None
 
     def sync() -> None:
         if device.startswith("cuda"):
@@ -58,7 +68,7 @@ def main() -> None:
     sync()
     warmup_s = time.perf_counter() - t0
 
-    rates, cpu_rates, total_steps, chunk = [], [], 0, 10
+    rates, cpu_rates, total_steps, chunk = [], [], 0, max(1, 10 // k)
     t_start = time.perf_counter()
     while time.perf_counter() - t_start < seconds or len(rates) < 3:
         steps, w0, c0 = 0, time.perf_counter(), time.process_time()
@@ -66,7 +76,7 @@ def main() -> None:
             for _ in range(chunk):
                 fs, _, _ = step(fs, wing, coef, wind)
             fs.step.zero_()  # stay inside the reference, as an env's reset does
-            steps += chunk
+            steps += chunk * k
         sync()
         rates.append(n * steps / (time.perf_counter() - w0))
         cpu_rates.append(n * steps / max(time.process_time() - c0, 1e-9))
@@ -79,11 +89,13 @@ def main() -> None:
                 "num_envs": n,
                 "substeps": substeps,
                 "mode": mode,
+                "steps_per_call": k,
                 "device": device,
                 "threads": threads,
                 "env_steps_per_s": median,
                 "env_steps_per_s_best": max(rates),
                 "step_us": n / median * 1e6,
+                "call_us": n * k / median * 1e6,
                 "cpu_env_steps_per_s": statistics.median(cpu_rates),
                 "peak_mem_mb": peak_kb / 1024.0,
                 "warmup_s": warmup_s,

@@ -35,6 +35,10 @@ class BenchSimArgs:
     malloc_tuning: bool = False
     """Run the workers with the glibc malloc settings of `bench.sim.MALLOC_TUNING` (on the 2-core CPU: no
     effect beyond the machine's noise; README, Speed)."""
+    steps_per_call: tuple[int, ...] = (1,)
+    """Control steps per call K: 1 is the env's step (`build_step_fn`), K > 1 flies K steps in one call
+    (`sim.multistep.build_multistep_fn`, one graph; compiling unrolls the K steps). Two or more values: each
+    row also gets the per-call overhead (the intercept of call time against K)."""
     json: bool = False
     """Print {"results": [...]} as JSON."""
 
@@ -78,6 +82,9 @@ class BenchCompareArgs:
     """Interleaved rounds (flysquirrel, crazyflow, flysquirrel, ...): the machine's noise hits both."""
     crazyflow_python: Path | None = None
     """A python that can import crazyflow==0.4.0 (default: this one; `pip install -e '.[compare]'`)."""
+    steps_per_call: int = 1
+    """K > 1: also K control steps per call on both sides in every round (flysquirrel's compiled multi-step
+    call, crazyflow's `sim.step(K)`), reported under "multistep"."""
     json: bool = False
     """Print the result as JSON."""
 
@@ -136,13 +143,15 @@ def run_sim(args: BenchSimArgs) -> int:
 
     def show(row: dict) -> None:
         if not args.json:
-            print(f"{row['mode']:9s} N={row['num_envs']:5d} substeps={row['substeps']}: "
+            overhead = f", overhead {row['overhead_us']:.0f} us/call" if "overhead_us" in row else ""
+            print(f"{row['mode']:9s} N={row['num_envs']:5d} substeps={row['substeps']} K={row['steps_per_call']:3d}: "
                   f"{row['env_steps_per_s']:>12,.0f} env-steps/s (best {row['env_steps_per_s_best']:>12,.0f}; "
-                  f"{row['step_us']:8.1f} us/step), peak RSS {row['peak_mem_mb']:.0f} MB, "
-                  f"warm-up {row['warmup_s']:.1f} s", flush=True)
+                  f"{row['step_us']:8.1f} us/step, {row['call_us']:8.1f} us/call{overhead}), "
+                  f"peak RSS {row['peak_mem_mb']:.0f} MB, warm-up {row['warmup_s']:.1f} s", flush=True)
 
     rows = bench_sim(num_envs=args.num_envs, substeps=args.substeps, modes=args.modes, seconds=args.seconds,
-                     threads=args.threads, device=args.device, malloc_tuning=args.malloc_tuning, on_row=show)
+                     threads=args.threads, device=args.device, malloc_tuning=args.malloc_tuning,
+                     steps_per_call=args.steps_per_call, on_row=show)
     if args.json:
         print(json.dumps({"results": rows}, indent=2))
     return 0
@@ -187,7 +196,7 @@ def run_compare(args: BenchCompareArgs) -> int:
     from flysquirrel.bench.compare import run_compare as compare
 
     return compare(num_envs=args.num_envs, seconds=args.seconds, rounds=args.rounds,
-                   crazyflow_python=args.crazyflow_python, as_json=args.json)
+                   crazyflow_python=args.crazyflow_python, as_json=args.json, steps_per_call=args.steps_per_call)
 
 
 def run_train(args: BenchTrainArgs) -> int:

@@ -20,6 +20,7 @@ episode. Nothing here is CPU-only: on CUDA the chunk is one graph as well.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -27,7 +28,15 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from flysquirrel.sim.flight import COMPILE_OPTIONS, FlightModel, FlightState, flight_step, reference_at
+from flysquirrel.sim.flight import (
+    COMPILE_OPTIONS,
+    FlightModel,
+    FlightState,
+    _canonical,
+    _canonical_state,
+    flight_step,
+    reference_at,
+)
 from flysquirrel.sim.rotation import euler_from_quat
 
 OPEN_THRESHOLD = 0.5
@@ -182,7 +191,44 @@ def build_rollout_fn(model: FlightModel, *, steps: int = DEFAULT_CHUNK, compile:
 
     if not compile:
         return chunk
-    return torch.compile(chunk, fullgraph=True, dynamic=False, isolate_recompiles=True, options=COMPILE_OPTIONS)
+    compiled = torch.compile(chunk, fullgraph=True, dynamic=False, isolate_recompiles=True, options=COMPILE_OPTIONS)
+
+    def call(carry: RolloutCarry, wings: OpenLoopWings, spec: EpisodeSpec):
+        # the kernels are specialized to exact strides (build_step_fn): the first call's hover state and every
+        # later chunk's outputs are handed over alike, never a second compilation
+        carry = dataclasses.replace(carry, fs=_canonical_state(carry.fs))
+        return compiled(carry, wings, dataclasses.replace(spec, coef_scale=_canonical(spec.coef_scale)))
+
+    return call
+
+
+def build_speed_fn(model: FlightModel, *, steps: int = DEFAULT_CHUNK, compile: bool = False) -> Callable:
+    """chunk(fs, v_b, v_e, wings, step_at_b, end_step, coef_scale, wind_w) -> (fs, v_b, v_e): `steps` control
+    periods and the speeds v_B (world x at step_at_b) and v_E (at end_step), (N,) each, nothing else: the
+    calibration's loop (experiments/calibration/model.py) K steps per call. chunk.steps is K."""
+    if steps < 1:
+        raise ValueError(f"steps per call must be >= 1, got {steps}")
+
+    def chunk(fs: FlightState, v_b: Tensor, v_e: Tensor, wings: OpenLoopWings, step_at_b: Tensor,
+              end_step: Tensor, coef_scale: Tensor, wind_w: Tensor):
+        for _ in range(steps):
+            fs, _, _ = flight_step(fs, wings(fs.step), coef_scale, wind_w, model=model)
+            speed = fs.vehicle.vel_w[:, 0]
+            v_b = torch.where(fs.step == step_at_b, speed, v_b)
+            v_e = torch.where(fs.step == end_step, speed, v_e)
+        return fs, v_b, v_e
+
+    chunk.steps = steps
+    if not compile:
+        return chunk
+    compiled = torch.compile(chunk, fullgraph=True, dynamic=False, isolate_recompiles=True, options=COMPILE_OPTIONS)
+
+    def call(fs, v_b, v_e, wings, step_at_b, end_step, coef_scale, wind_w):
+        return compiled(_canonical_state(fs), v_b, v_e, wings, step_at_b, end_step, _canonical(coef_scale),
+                        _canonical(wind_w))
+
+    call.steps = steps
+    return call
 
 
 def fly_chunks(chunk_fn: RolloutFn, carry: RolloutCarry, wings: OpenLoopWings, spec: EpisodeSpec, *,
@@ -209,3 +255,25 @@ def nonfinite_envs(carry: RolloutCarry) -> Tensor:
     v = carry.fs.vehicle
     finite = torch.isfinite(v.vel_w).all(-1) & torch.isfinite(v.ang_vel_b).all(-1) & torch.isfinite(v.quat_wb).all(-1)
     return (~finite & ~carry.done) | ~torch.isfinite(carry.ret)
+
+
+def build_multistep_fn(model: FlightModel, *, steps: int, compile: bool = False) -> Callable:
+    """step(fs, wing_cmd, coef_scale, wind_w) -> fs after `steps` control periods with the same inputs: the
+    simulator alone, K periods per call (what `flysquirrel bench sim --steps-per-call K` times, and crazyflow's
+    `sim.step(n_steps)` does). Inputs are handed over component-major, as `build_step_fn` does."""
+    if steps < 1:
+        raise ValueError(f"steps per call must be >= 1, got {steps}")
+
+    def multi(fs: FlightState, wing_cmd: Tensor, coef_scale: Tensor, wind_w: Tensor) -> FlightState:
+        for _ in range(steps):
+            fs, _, _ = flight_step(fs, wing_cmd, coef_scale, wind_w, model=model)
+        return fs
+
+    if not compile:
+        return multi
+    compiled = torch.compile(multi, fullgraph=True, dynamic=False, isolate_recompiles=True, options=COMPILE_OPTIONS)
+
+    def call(fs: FlightState, wing_cmd: Tensor, coef_scale: Tensor, wind_w: Tensor) -> FlightState:
+        return compiled(_canonical_state(fs), _canonical(wing_cmd), _canonical(coef_scale), _canonical(wind_w))
+
+    return call

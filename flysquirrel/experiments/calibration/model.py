@@ -27,6 +27,7 @@ from torch import Tensor
 from flysquirrel.config import FlightConfig
 from flysquirrel.errors import ConfigError
 from flysquirrel.paper import DURATIONS_S
+from flysquirrel.sim import multistep
 from flysquirrel.sim.flight import FlightModel, FlightState, build_step_fn
 
 PARAMS = (
@@ -119,10 +120,13 @@ class CellModel:
     further batches). compile: torch.compile the step once for this batch size (~1 min on 2 cores, then
     ~3x faster than eager); every later batch loads its parameters into the compiled model's tensors in
     place (`_load_params`), so the compiled step is reused, not rebuilt (a new model would compile anew).
+    steps_per_call: control steps per call (`sim.multistep.build_speed_fn`; 1: `build_step_fn`, one per call).
+    Eager, every K flies the same numbers bit for bit; compiled, K steps are one graph (the fixed cost of a
+    call paid once per K steps; compiling takes longer with K: README, Speed).
     """
 
     def __init__(self, flight: FlightConfig = FlightConfig(), *, batch_members: int = 256,
-                 compile: bool = False) -> None:
+                 compile: bool = False, steps_per_call: int = multistep.DEFAULT_CHUNK) -> None:
         if batch_members < 1:
             raise ConfigError(f"batch_members must be >= 1, got {batch_members}")
         self.flight = flight
@@ -131,6 +135,7 @@ class CellModel:
         self.model = FlightModel.build(flight, DURATIONS_S, device=self.device, dtype=self.dtype)
         self.batch_members = batch_members
         self.compile = compile
+        self.steps_per_call = steps_per_call
         self._compiled: tuple[FlightModel, object] | None = None  # (model whose tensors are loaded, step)
         self.batches = 0
         """Batches flown so far (each batch_members x 6 drones)."""
@@ -156,15 +161,41 @@ class CellModel:
         model = ensemble_model(self.model, self.flight, theta, DRONES_PER_MEMBER)
         if self.compile:
             if self._compiled is None:
-                self._compiled = (model, build_step_fn(model, compile=True))
+                self._compiled = (model, self._build(model, compile=True))
             else:
                 _load_params(self._compiled[0], model)
             model, step_fn = self._compiled
         else:
-            step_fn = build_step_fn(model)
-        v_b, v_e = _fly(model, step_fn, len(theta) * DRONES_PER_MEMBER, self.dtype, self.device)
+            step_fn = self._build(model, compile=False)
+        fly = _fly if self.steps_per_call == 1 else _fly_chunks
+        v_b, v_e = fly(model, step_fn, len(theta) * DRONES_PER_MEMBER, self.dtype, self.device)
         self.batches += 1
         return v_b.reshape(-1, DRONES_PER_MEMBER)[:p], v_e.reshape(-1, DRONES_PER_MEMBER)[:p]
+
+
+    def _build(self, model: FlightModel, *, compile: bool):
+        if self.steps_per_call == 1:
+            return build_step_fn(model, compile=compile)
+        return multistep.build_speed_fn(model, steps=self.steps_per_call, compile=compile)
+
+
+def _fly_chunks(model: FlightModel, chunk_fn, n: int, dtype, device) -> tuple[np.ndarray, np.ndarray]:
+    """`_fly` with a `multistep.build_speed_fn` chunk: the same wing rule as an OpenLoopWings step window."""
+    d = len(DURATIONS_S)
+    j = torch.arange(n, device=device) % DRONES_PER_MEMBER
+    dur_idx = j % d
+    step_at_b = model.step_at_b[dur_idx]
+    end_step = model.num_steps[dur_idx]
+    never = torch.full_like(step_at_b, 2**40)  # a step never reached: no opening (folded drones), no closing
+    wings = multistep.OpenLoopWings(open_at=torch.where(j >= d, step_at_b, never), close_at=never, dtype=dtype)
+    fs = FlightState.initial(model, dur_idx)
+    coef_scale = torch.ones(n, 2, device=device, dtype=dtype)  # k_L = k_D = 1
+    wind_w = torch.zeros(n, 3, device=device, dtype=dtype)
+    v_b = torch.zeros(n, device=device, dtype=dtype)
+    v_e = torch.zeros(n, device=device, dtype=dtype)
+    for _ in range(0, int(end_step.max()), chunk_fn.steps):  # steps past an end change neither speed
+        fs, v_b, v_e = chunk_fn(fs, v_b, v_e, wings, step_at_b, end_step, coef_scale, wind_w)
+    return v_b.double().cpu().numpy(), v_e.double().cpu().numpy()
 
 
 def _fly(model: FlightModel, step_fn, n: int, dtype, device) -> tuple[np.ndarray, np.ndarray]:
