@@ -438,10 +438,11 @@ def relative_wings(env, open_rel_b: Tensor, close_rel_d: Tensor) -> WingControll
 
 
 def fly_relative(open_rel_b: np.ndarray, close_rel_d: np.ndarray, *, env_cfg: EnvConfig, seed: int,
-                 flight: FlightConfig, max_envs: int = 16384, log: Callable[[str], None] | None = None) -> np.ndarray:
+                 flight: FlightConfig, max_envs: int = 16384, log: Callable[[str], None] | None = None,
+                 fast: bool = True) -> np.ndarray:
     """Episode returns (C, E) of C x E relative step schedules (offsets (C, E), env_cfg.num_envs = E maneuvers):
     schedule (c, j) flies maneuver j, every block c meets the same draws. Batches of at most max_envs envs, each
-    reported to `log`."""
+    reported to `log`. fast: many steps per call (`fly_episode`; the same returns bit for bit)."""
     c, e = open_rel_b.shape
     per = max(1, max_envs // e)
     out = []
@@ -450,7 +451,7 @@ def fly_relative(open_rel_b: np.ndarray, close_rel_d: np.ndarray, *, env_cfg: En
         k = rows.stop - rows.start
         env = FlySquirrelVecEnv(dataclasses.replace(env_cfg, num_envs=k * e, coef_repeat=k), flight, seed=seed)
         o, c_ = (torch.as_tensor(np.asarray(x[rows]).reshape(-1), device=env.device) for x in (open_rel_b, close_rel_d))
-        metrics, _ = fly_episode(env, relative_wings(env, o, c_), seed=seed, record=False)
+        metrics, _ = fly_episode(env, relative_wings(env, o, c_), seed=seed, record=False, fast=fast)
         out.append(metrics.episode_return.reshape(k, e))
         if log is not None:
             log(f"{rows.stop}/{c} schedules flown on {e} maneuvers")

@@ -120,3 +120,24 @@ def test_both_paths_raise_on_a_non_finite_state_with_its_env(fast):
     env.wind_at = lambda step: nan_wind
     with pytest.raises(SimulationError, match=r"env ids \[1\]"):
         fly_episode(env, fixed_wings("open", env), seed=7, record=False, fast=fast)
+
+
+def test_evaluate_blocks_of_open_loop_controllers_take_the_fast_path_bit_for_bit(monkeypatch):
+    import flysquirrel.eval.evaluate as ev
+    from flysquirrel.eval.controllers import fixed_factory, schedule_factory
+
+    factories = {"after-b": fixed_factory("after-b"), "open": fixed_factory("open"),
+                 "replay": schedule_factory(np.linspace(0.0, 1.0, 240))}  # a window block beside a table block
+    calls = []
+
+    def fly(*args, **kw):
+        calls.append(kw.get("fast", True))
+        return fly_episode(*args, **kw)
+
+    monkeypatch.setattr(ev, "fly_episode", fly)
+    fast = ev.fly_blocks(factories, duration_s=0.5, episodes=3, seed=2)
+    monkeypatch.setattr(ev, "fly_episode", lambda *a, **kw: fly_episode(*a, **kw, fast=False))
+    slow = ev.fly_blocks(factories, duration_s=0.5, episodes=3, seed=2)
+    assert calls == [True]
+    for name in factories:
+        _assert_same(slow[name], fast[name])

@@ -25,7 +25,8 @@ from flysquirrel.config import EnvConfig, FlightConfig
 from flysquirrel.env import FlySquirrelVecEnv
 from flysquirrel.errors import ConfigError
 from flysquirrel.eval.controllers import FOLDED, Factory, check_schedule, schedule_factory
-from flysquirrel.rollout import EpisodeMetrics, FlightLog, fly_episode
+from flysquirrel.rollout import EpisodeMetrics, FlightLog, fly_episode, open_loop
+from flysquirrel.sim.multistep import OpenLoopWings
 
 NOMINAL = "nominal"
 
@@ -85,6 +86,9 @@ def fly_blocks(
         return torch.cat([ctrl(obs[i * e : (i + 1) * e], step[i * e : (i + 1) * e]).reshape(e)
                           for i, ctrl in enumerate(ctrls)])
 
+    if all(getattr(ctrl, "open_loop", None) is not None for ctrl in ctrls):  # fly_episode's many-steps path
+        num_steps = int(env.model.num_steps.max())
+        open_loop(wings, lambda: OpenLoopWings.cat([ctrl.open_loop() for ctrl in ctrls], num_steps))
     metrics, log = fly_episode(env, wings, seed=seed, record=record)
     out = {}
     for i, name in enumerate(names):

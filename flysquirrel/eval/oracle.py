@@ -52,8 +52,9 @@ def step_schedule(num_steps: int, open_step: int, close_step: int | None = None)
 
 
 def fly_schedules(schedules: np.ndarray, *, duration_s: float, episodes: int, seed: int,
-                  flight: FlightConfig, randomize: bool, reward: RewardConfig) -> np.ndarray:
-    """Episode returns (C, episodes) of C schedules (C, K), all flown in one batch on the same draws."""
+                  flight: FlightConfig, randomize: bool, reward: RewardConfig, fast: bool = True) -> np.ndarray:
+    """Episode returns (C, episodes) of C schedules (C, K), all flown in one batch on the same draws.
+    fast: many steps per call (rollout.fly_episode's open-loop path, the same returns bit for bit)."""
     c = schedules.shape[0]
     env = FlySquirrelVecEnv(
         EnvConfig(num_envs=c * episodes, durations_s=(duration_s,), randomize_coefs=randomize, coef_repeat=c,
@@ -61,7 +62,7 @@ def fly_schedules(schedules: np.ndarray, *, duration_s: float, episodes: int, se
         flight, seed=seed,
     )
     rows = np.repeat(schedules, episodes, axis=0)  # env i flies schedule i // episodes
-    metrics, _ = fly_episode(env, schedule_wings(rows, env), seed=seed, record=False)
+    metrics, _ = fly_episode(env, schedule_wings(rows, env), seed=seed, record=False, fast=fast)
     return metrics.episode_return.reshape(c, episodes)
 
 
@@ -76,9 +77,11 @@ def search(
     open_window_s: tuple[float, float] = (-0.6, 0.3),
     coarse: int = 4,
     close: bool = True,
+    fast: bool = True,
 ) -> dict:
     """The best step schedule (module docstring): {"open_step", "close_step", "open_rel_b_s",
-    "close_rel_d_s", "return" (stats over the search draws), "schedule" (K,) list, "candidates"}."""
+    "close_rel_d_s", "return" (stats over the search draws), "schedule" (K,) list, "candidates"}.
+    fast: fly the candidates many steps per call (`fly_schedules`; the same result bit for bit)."""
     if episodes < 1 or coarse < 1:
         raise ConfigError(f"oracle: episodes and coarse must be >= 1, got {episodes}, {coarse}")
     probe = FlySquirrelVecEnv(EnvConfig(num_envs=1, durations_s=(duration_s,), randomize_coefs=False), flight)
@@ -86,7 +89,7 @@ def search(
     step_at_b = int(probe.model.step_at_b[0])
     step_at_d = math.ceil(probe.model.times[0].t_d / dt - 1e-9)
     kw = {"duration_s": duration_s, "episodes": episodes, "seed": seed, "flight": flight, "randomize": randomize,
-          "reward": reward}
+          "reward": reward, "fast": fast}
     tried: dict[tuple[int, int | None], np.ndarray] = {}
 
     def best_of(pairs: Sequence[tuple[int, int | None]]) -> tuple[int, int | None]:
@@ -189,11 +192,12 @@ def search_family(
     coarse: int = 4,
     close: bool = True,
     trajectory: TrajectoryConfig = TrajectoryConfig(),
+    fast: bool = True,
 ) -> dict:
     """The best single fixed schedule of the family and the per-maneuver oracle on E = episodes maneuver draws
     (module docstring). Returns {"fixed": {"open_rel_b_steps", "open_rel_b_s", "returns" (E,), "return",
     "candidates"}, "oracle": {"open_rel_b_steps" (E,), "close_rel_d_steps" (E,, None: never), "returns" (E,),
-    "return"}, "maneuvers": maneuver_draws, "schedules_flown"}."""
+    "return"}, "maneuvers": maneuver_draws, "schedules_flown"}. fast: as `search`."""
     if episodes < 1 or coarse < 1:
         raise ConfigError(f"oracle: episodes and coarse must be >= 1, got {episodes}, {coarse}")
     env_cfg = EnvConfig(num_envs=episodes, randomize_coefs=randomize, reward=reward, maneuvers=maneuvers,
@@ -206,7 +210,7 @@ def search_family(
     returns: list[np.ndarray] = []
 
     def fly(o: np.ndarray, c: np.ndarray) -> np.ndarray:
-        r = fly_relative(o, c, env_cfg=env_cfg, seed=seed, flight=flight)
+        r = fly_relative(o, c, env_cfg=env_cfg, seed=seed, flight=flight, fast=fast)
         opens.append(o), closes.append(c), returns.append(r)
         return r
 

@@ -62,19 +62,21 @@ class OpenLoopWings:
         return ((step >= self.open_at) & (step < self.close_at)).to(self.dtype)
 
     @staticmethod
-    def cat(parts: list[OpenLoopWings]) -> OpenLoopWings:
-        """The controllers of consecutive blocks of envs as one (all windows, or all tables of one length S)."""
-        tables = [p.table for p in parts]
-        if any(t is None for t in tables) and not all(t is None for t in tables):
-            tables = [p.as_table(max(t.shape[1] for t in tables if t is not None)) for p in parts]
-        return OpenLoopWings(
-            open_at=torch.cat([p.open_at for p in parts]),
-            close_at=torch.cat([p.close_at for p in parts]),
-            table=None if tables[0] is None else torch.cat(tables),
-            dtype=parts[0].dtype,
-        )
+    def cat(parts: list[OpenLoopWings], num_steps: int) -> OpenLoopWings:
+        """The controllers of consecutive blocks of envs as one, exact for the steps t < num_steps: all
+        windows stay a window; a mix becomes one table, each window written out over max(num_steps, the
+        widest table) steps (a table holds its last value, a window need not)."""
+        if all(p.table is None for p in parts):
+            return OpenLoopWings(open_at=torch.cat([p.open_at for p in parts]),
+                                 close_at=torch.cat([p.close_at for p in parts]), dtype=parts[0].dtype)
+        width = max([num_steps] + [p.table.shape[1] for p in parts if p.table is not None])
+        tables = [p.as_table(width) for p in parts]
+        table = torch.cat([torch.cat((t, t[:, -1:].expand(-1, width - t.shape[1])), dim=1) for t in tables])
+        zero = torch.zeros(table.shape[0], dtype=torch.long, device=table.device)
+        return OpenLoopWings(open_at=zero, close_at=zero, table=table, dtype=parts[0].dtype)
 
     def as_table(self, num_steps: int) -> Tensor:
+        """(N, S) actions: the table itself, or the window written out over num_steps steps."""
         if self.table is not None:
             return self.table
         step = torch.arange(num_steps, device=self.open_at.device)

@@ -68,8 +68,15 @@ def test_open_loop_wings_window_and_table():
     table = torch.arange(12.0).reshape(2, 6)
     t = OpenLoopWings(open_at=step[:2], close_at=step[:2], table=table)
     assert t(torch.tensor([2, 50])).tolist() == [2.0, 11.0]  # past its end, a table holds its last value
-    both = OpenLoopWings.cat([w, OpenLoopWings(open_at=torch.tensor([3]), close_at=torch.tensor([4]))])
+    both = OpenLoopWings.cat([w, OpenLoopWings(open_at=torch.tensor([3]), close_at=torch.tensor([4]))], 500)
+    assert both.table is None
     assert both(torch.tensor([0, 5, 9, 10, 400, 3])).tolist() == [1.0, 1.0, 0.0, 0.0, 1.0, 1.0]
+    # a window and a table: one table, the window written out over 20 steps, the table held at its last value
+    late = OpenLoopWings(open_at=torch.tensor([15]), close_at=torch.tensor([10**6]))
+    mixed = OpenLoopWings.cat([late, t], 20)
+    assert mixed.table.shape == (3, 20)
+    assert mixed(torch.tensor([14, 2, 50])).tolist() == [0.0, 2.0, 11.0]
+    assert mixed(torch.tensor([19, 19, 5])).tolist() == [1.0, 5.0, 11.0]
 
 
 @pytest.mark.parametrize("k", [5, 8])
