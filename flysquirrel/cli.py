@@ -85,12 +85,13 @@ COMMANDS = (
     Command(("bench", "sim"), bench.BenchSimArgs, bench.run_sim),
     Command(("bench", "accuracy"), bench.BenchAccuracyArgs, bench.run_accuracy),
     Command(("bench", "compare"), bench.BenchCompareArgs, bench.run_compare),
+    Command(("bench", "rollout"), bench.BenchRolloutArgs, bench.run_rollout),
     Command(("bench", "train"), bench.BenchTrainArgs, bench.run_train),
     Command(("bench", "pretrain"), bench.BenchPretrainArgs, bench.run_pretrain),
     Command(("bench", "policy"), bench.BenchPolicyArgs, bench.run_policy),
 )
 GROUPS = {"demos": "The demonstration dataset: generate, import, augment, show, export.",
-          "bench": "Benchmarks: sim, accuracy, compare, train, pretrain, policy."}
+          "bench": "Benchmarks: sim, accuracy, compare, rollout, train, pretrain, policy."}
 
 
 def version() -> str:

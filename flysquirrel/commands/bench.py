@@ -90,6 +90,21 @@ class BenchCompareArgs:
 
 
 @dataclass(frozen=True)
+class BenchRolloutArgs:
+    """Whole rollouts one step per call against many steps per call, timed in one run (`bench.rollout`):
+    the calibration's compiled cell model and the oracle's search."""
+
+    workloads: tuple[Literal["calibration", "oracle"], ...] = ("calibration", "oracle")
+    """Which rollouts to time."""
+    rounds: int = 3
+    """Interleaved rounds (one step per call, many, one, ...); medians are compared."""
+    steps_per_call: int = 8
+    """K of the calibration's compiled chunk (the oracle flies rollout's DEFAULT_CHUNK, eager)."""
+    json: bool = False
+    """Print the result as JSON."""
+
+
+@dataclass(frozen=True)
 class BenchTrainArgs:
     """One PPO iteration at the paper's sizes, residual vs naive, split into env / base / rollout / update."""
 
@@ -197,6 +212,25 @@ def run_compare(args: BenchCompareArgs) -> int:
 
     return compare(num_envs=args.num_envs, seconds=args.seconds, rounds=args.rounds,
                    crazyflow_python=args.crazyflow_python, as_json=args.json, steps_per_call=args.steps_per_call)
+
+
+def run_rollout(args: BenchRolloutArgs) -> int:
+    import sys
+
+    from flysquirrel.bench.rollout import bench_rollout
+
+    if args.rounds < 1 or args.steps_per_call < 1:
+        raise ConfigError("--rounds and --steps-per-call must be >= 1")
+    result = bench_rollout(workloads=args.workloads, rounds=args.rounds, steps_per_call=args.steps_per_call,
+                           progress=lambda msg: print(msg, file=sys.stderr if args.json else sys.stdout, flush=True))
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    for name in args.workloads:
+        r = result[name]
+        print(f"{name}: one step per call {r['one_step_s']:.2f} s, many steps per call {r['multistep_s']:.2f} s: "
+              f"{r['speedup']:.2f}x faster (medians of {args.rounds} interleaved rounds)")
+    return 0
 
 
 def run_train(args: BenchTrainArgs) -> int:
