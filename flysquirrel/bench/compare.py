@@ -136,8 +136,8 @@ def bench_compare(
     ratio = flysquirrel / crazyflow (> 1: flysquirrel is faster), one call per control period on both sides.
     steps_per_call K > 1: each round also runs K steps per call on both (flysquirrel's
     `sim.multistep.build_multistep_fn`, K periods unrolled in one compiled graph; crazyflow's `sim.step(K)`),
-    reported under "multistep" with its own ratio. Each round starts every worker anew, so each compiles
-    again; only the measured windows count."""
+    reported under "multistep" (only then) with its own ratio. Each round starts every worker anew, so each
+    compiles again; only the measured windows count."""
     from flysquirrel.config import SimConfig
     from flysquirrel.errors import ConfigError
 
@@ -200,11 +200,11 @@ def bench_compare(
     )
     if version != REFERENCE_VERSION:
         notes += f" crazyflow {version} is not the reference {REFERENCE_VERSION}."
-    multistep = None
+    out = {}
     if k > 1:
         fs_k = median("flysquirrel_env_steps_per_s", multi_rounds)
         cf_k = median("crazyflow_env_steps_per_s", multi_rounds)
-        multistep = {
+        out["multistep"] = {
             "steps_per_call": k,
             "flysquirrel_env_steps_per_s": fs_k,
             "crazyflow_env_steps_per_s": cf_k,
@@ -217,6 +217,7 @@ def bench_compare(
                   "sim.multistep.build_multistep_fn, the K steps unrolled in one compiled graph; crazyflow: "
                   "sim.step(K), a jax.lax.scan in one jit), interleaved in the same rounds.")
     return {
+        **out,
         "num_envs": num_envs,
         "flysquirrel_env_steps_per_s": fs_median,
         "crazyflow_env_steps_per_s": cf_median,
@@ -228,7 +229,6 @@ def bench_compare(
         "substeps": substeps,
         "pinned_cpu": PINNED_CPU,
         "crazyflow_version": version,
-        "multistep": multistep,
         "notes": notes,
     }
 
@@ -258,7 +258,7 @@ def run_compare(
         f"{r['flysquirrel_env_steps_per_s']:,.0f}, crazyflow {r['crazyflow_version']} "
         f"{r['crazyflow_env_steps_per_s']:,.0f} env-steps/s; flysquirrel / crazyflow = {r['ratio']:.2f}x"
     )
-    m = r["multistep"]
+    m = r.get("multistep")
     if m is not None:
         print(f"{m['steps_per_call']} steps per call: flysquirrel {m['flysquirrel_env_steps_per_s']:,.0f}, crazyflow "
               f"{m['crazyflow_env_steps_per_s']:,.0f} env-steps/s; flysquirrel / crazyflow = {m['ratio']:.2f}x")

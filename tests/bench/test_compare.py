@@ -150,3 +150,45 @@ def test_real_run_small():
     assert r["flysquirrel_env_steps_per_s"] > 0 and r["crazyflow_env_steps_per_s"] > 0
     assert r["ratio"] == pytest.approx(r["flysquirrel_env_steps_per_s"] / r["crazyflow_env_steps_per_s"])
     assert r["rounds"][0]["finite"]
+
+
+FAKE_MULTI_PYTHON = """#!{python}
+import json, os, sys
+argv = sys.argv[1:]
+with open(os.environ["FAKE_LOG"], "a") as f:
+    f.write(json.dumps({{"argv": argv, "cpus": sorted(os.sched_getaffinity(0))}}) + "\\n")
+if "-c" in argv:
+    print("0.4.0")
+    sys.exit(0)
+multi = argv[-1] == "4"  # K = 4 steps per call: the last argument of both workers
+if "flysquirrel.bench.sim_worker" in argv:
+    rate = 6e6 if multi else 2e6
+else:
+    rate = 1.5e6 if multi else 1e6
+print(json.dumps({{"env_steps_per_s": rate, "cpu_env_steps_per_s": rate, "warmup_s": 1.0, "finite": True}}))
+"""
+
+
+def test_multistep_rounds_interleave_both_simulators_at_k_steps_per_call(tmp_path, monkeypatch):
+    fake = _script(tmp_path / "fake-python", FAKE_MULTI_PYTHON.format(python=sys.executable))
+    log = tmp_path / "calls.jsonl"
+    log.write_text("")
+    monkeypatch.setenv("FAKE_LOG", str(log))
+    monkeypatch.setattr(sys, "executable", str(fake))
+    r = bc.bench_compare(num_envs=64, seconds=0.5, rounds=2, crazyflow_python=fake, steps_per_call=4)
+    # one step per call: 2e6 / 1e6 = 2; four: 6e6 / 1.5e6 = 4; each side's gain from K: 3 and 1.5
+    assert r["ratio"] == pytest.approx(2.0)
+    m = r["multistep"]
+    assert m["steps_per_call"] == 4 and m["ratio"] == pytest.approx(4.0)
+    assert m["flysquirrel_speedup_over_one_step"] == pytest.approx(3.0)
+    assert m["crazyflow_speedup_over_one_step"] == pytest.approx(1.5)
+    assert len(m["rounds"]) == len(r["rounds"]) == 2
+    workers = [json.loads(line) for line in log.read_text().splitlines()][1:]
+    kinds = [("fs" if "flysquirrel.bench.sim_worker" in c["argv"] else "cf") + c["argv"][-1] for c in workers]
+    substeps = str(SimConfig().substeps)
+    # per round: flysquirrel 1, crazyflow 1, flysquirrel K, crazyflow K (the one-step argv has no K)
+    assert kinds == ["fscpu", "cf0.5", "fs4", "cf4"] * 2
+    assert workers[2]["argv"] == ["-m", "flysquirrel.bench.sim_worker", "64", substeps, "compiled", "0.5", "1",
+                                  "cpu", "4"]
+    assert workers[3]["argv"][-3:] == ["64", "0.5", "4"]
+    assert all(c["cpus"] == [0] for c in workers)
