@@ -435,17 +435,19 @@ class FlySquirrelEnv(gym.Env):
     """One drone as a plain `gymnasium.Env` (numpy in and out), over a one-env `FlySquirrelVecEnv`.
 
     For tools that expect the single-env API (and `gymnasium.utils.env_checker.check_env`);
-    training uses the batched env directly.
+    training uses the batched env directly. compile=True: the fast path for one drone, the compiled step
+    (~45 s to compile on 2 cores, then ~3x less CPU per step; `flysquirrel bench rollout --workloads gym`).
     """
 
     metadata = {"render_modes": []}
 
     def __init__(
-        self, cfg: EnvConfig = EnvConfig(num_envs=1), flight: FlightConfig = FlightConfig(), *, seed: int = 0
+        self, cfg: EnvConfig = EnvConfig(num_envs=1), flight: FlightConfig = FlightConfig(), *, seed: int = 0,
+        compile: bool = False,
     ) -> None:
         if cfg.num_envs != 1:
             cfg = dataclasses.replace(cfg, num_envs=1)
-        self.vec = FlySquirrelVecEnv(cfg, flight, seed=seed)
+        self.vec = FlySquirrelVecEnv(cfg, flight, seed=seed, compile=compile)
         self.observation_space = self.vec.single_observation_space
         self.action_space = self.vec.single_action_space
 

@@ -11,7 +11,9 @@ oracle       `eval.oracle.search` (T = 2.0 s, `episodes` randomized drones per c
              one step per call (fast=False) against `rollout.fly_episode`'s open-loop path (fast=True,
              DEFAULT_CHUNK steps per call, no observation, reset or host sync per step).
 
-Both report whether the two ways gave the same numbers (calibration: max |difference| of the cells, m/s,
+gym          the one-drone gymnasium env (`env.FlySquirrelEnv`): CPU time per step, eager against compile=True.
+
+All report whether the two ways gave the same numbers (calibration: max |difference| of the cells, m/s,
 compiled K-step against compiled one-step; oracle: the same schedule and returns, bit for bit).
 """
 
@@ -91,9 +93,53 @@ def bench_oracle(*, episodes: int = 64, rounds: int = 3, progress: Callable[[str
     }
 
 
+def bench_gym(*, steps: int = 2000, rounds: int = 3, progress: Callable[[str], None] | None = None) -> dict:
+    """CPU ms per step of the one-drone gymnasium env (`env.FlySquirrelEnv`), eager against compile=True."""
+    import torch
+
+    from flysquirrel.env import FlySquirrelEnv
+
+    say = progress or (lambda msg: None)
+    envs, compile_s = {}, {}
+    for compile in (False, True):
+        t0 = time.perf_counter()
+        envs[compile] = FlySquirrelEnv(compile=compile)
+        envs[compile].reset(seed=0)
+        envs[compile].step(np.zeros(1, dtype=np.float32))  # compiles
+        compile_s[compile] = time.perf_counter() - t0
+    action = np.zeros(1, dtype=np.float32)
+    cpu_ms: dict[bool, list[float]] = {False: [], True: []}
+    obs = {}
+    for r in range(rounds):
+        for compile, env in envs.items():
+            env.reset(seed=r)
+            c0 = time.process_time()
+            for _ in range(steps):
+                o, _, term, trunc, _ = env.step(action)
+                if term or trunc:
+                    env.reset()
+            cpu_ms[compile].append((time.process_time() - c0) / steps * 1e3)
+            obs[compile] = o
+        say(f"gym round {r + 1}/{rounds}: eager {cpu_ms[False][-1]:.2f}, compiled {cpu_ms[True][-1]:.2f} CPU ms/step")
+    one, fast = statistics.median(cpu_ms[False]), statistics.median(cpu_ms[True])
+    return {
+        "steps": steps,
+        "eager_cpu_ms_per_step": one,
+        "compiled_cpu_ms_per_step": fast,
+        "speedup": one / fast,
+        "one_step_s": one,  # the common keys of the workloads: per step here
+        "multistep_s": fast,
+        "compile_s": compile_s[True],
+        "torch_threads": torch.get_num_threads(),
+        "max_abs_diff_obs": float(np.max(np.abs(obs[False] - obs[True]))),
+    }
+
+
 def bench_rollout(*, workloads: tuple[str, ...] = ("calibration", "oracle"), rounds: int = 3,
                   steps_per_call: int = 8, progress: Callable[[str], None] | None = None) -> dict:
     out: dict = {"rounds": rounds}
+    if "gym" in workloads:
+        out["gym"] = bench_gym(rounds=rounds, progress=progress)
     if "calibration" in workloads:
         out["calibration"] = bench_calibration(steps_per_call=steps_per_call, rounds=rounds, progress=progress)
     if "oracle" in workloads:

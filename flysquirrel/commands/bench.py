@@ -94,8 +94,8 @@ class BenchRolloutArgs:
     """Whole rollouts one step per call against many steps per call, timed in one run (`bench.rollout`):
     the calibration's compiled cell model and the oracle's search."""
 
-    workloads: tuple[Literal["calibration", "oracle"], ...] = ("calibration", "oracle")
-    """Which rollouts to time."""
+    workloads: tuple[Literal["calibration", "oracle", "gym"], ...] = ("calibration", "oracle")
+    """Which rollouts to time (gym: the one-drone env, eager against compiled, CPU time per step)."""
     rounds: int = 3
     """Interleaved rounds (one step per call, many, one, ...); medians are compared."""
     steps_per_call: int = 8

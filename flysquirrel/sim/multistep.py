@@ -14,8 +14,9 @@ force-free rest past the end of its reference (no autoreset), and every sum is m
 Eager, it is the one-step path bit for bit; compiled, inductor fuses K steps differently from one
 (tests/sim/test_multistep.py states the tolerance).
 
-Compiling unrolls the K steps: compile time grows with K (README, Speed), so K is a chunk, not the
-episode. Nothing here is CPU-only: on CUDA the chunk is one graph as well.
+Compiling unrolls the K steps: compile time grows with K (~25 s per step on 2 loaded cores; README, Speed),
+so K is a chunk, not the episode. Nothing here is CPU-only: on CUDA the chunk is one compiled graph as well,
+replayed as a CUDA graph (`compile_options`; not yet run on a GPU).
 """
 
 from __future__ import annotations
@@ -43,6 +44,20 @@ OPEN_THRESHOLD = 0.5
 """The wings count as opened at the first action a_t >= 0.5 (as rollout.OPEN_THRESHOLD)."""
 DEFAULT_CHUNK = 8
 """Control steps per compiled call (README, Speed: compile time and speed against K on 2 cores)."""
+
+
+def compile_options(device: torch.device | str) -> dict:
+    """Inductor options of a compiled chunk: on a CPU the step's (`COMPILE_OPTIONS`, the C++ wrapper); on CUDA
+    CUDA graphs (the chunk's kernel launches replayed as one graph: the fixed cost of a call on a GPU)."""
+    if torch.device(device).type == "cuda":
+        return {"triton.cudagraphs": True}
+    return dict(COMPILE_OPTIONS)
+
+
+def _mark_step(device: torch.device) -> None:
+    """Before each call of a CUDA-graphed chunk: the previous outputs are consumed (cudagraph trees)."""
+    if device.type == "cuda":
+        torch.compiler.cudagraph_mark_step_begin()
 
 
 @dataclass
@@ -193,13 +208,19 @@ def build_rollout_fn(model: FlightModel, *, steps: int = DEFAULT_CHUNK, compile:
 
     if not compile:
         return chunk
-    compiled = torch.compile(chunk, fullgraph=True, dynamic=False, isolate_recompiles=True, options=COMPILE_OPTIONS)
+    device = model.pitch_ref.device
+    compiled = torch.compile(chunk, fullgraph=True, dynamic=False, isolate_recompiles=True,
+                             options=compile_options(device))
 
     def call(carry: RolloutCarry, wings: OpenLoopWings, spec: EpisodeSpec):
         # the kernels are specialized to exact strides (build_step_fn): the first call's hover state and every
         # later chunk's outputs are handed over alike, never a second compilation
         carry = dataclasses.replace(carry, fs=_canonical_state(carry.fs))
-        return compiled(carry, wings, dataclasses.replace(spec, coef_scale=_canonical(spec.coef_scale)))
+        _mark_step(device)
+        carry, log = compiled(carry, wings, dataclasses.replace(spec, coef_scale=_canonical(spec.coef_scale)))
+        if log is not None and device.type == "cuda":  # a CUDA graph's outputs are overwritten by its next replay
+            log = {k: v.clone() for k, v in log.items()}
+        return carry, log
 
     return call
 
@@ -223,9 +244,12 @@ def build_speed_fn(model: FlightModel, *, steps: int = DEFAULT_CHUNK, compile: b
     chunk.steps = steps
     if not compile:
         return chunk
-    compiled = torch.compile(chunk, fullgraph=True, dynamic=False, isolate_recompiles=True, options=COMPILE_OPTIONS)
+    device = model.pitch_ref.device
+    compiled = torch.compile(chunk, fullgraph=True, dynamic=False, isolate_recompiles=True,
+                             options=compile_options(device))
 
     def call(fs, v_b, v_e, wings, step_at_b, end_step, coef_scale, wind_w):
+        _mark_step(device)
         return compiled(_canonical_state(fs), v_b, v_e, wings, step_at_b, end_step, _canonical(coef_scale),
                         _canonical(wind_w))
 
@@ -273,9 +297,12 @@ def build_multistep_fn(model: FlightModel, *, steps: int, compile: bool = False)
 
     if not compile:
         return multi
-    compiled = torch.compile(multi, fullgraph=True, dynamic=False, isolate_recompiles=True, options=COMPILE_OPTIONS)
+    device = model.pitch_ref.device
+    compiled = torch.compile(multi, fullgraph=True, dynamic=False, isolate_recompiles=True,
+                             options=compile_options(device))
 
     def call(fs: FlightState, wing_cmd: Tensor, coef_scale: Tensor, wind_w: Tensor) -> FlightState:
+        _mark_step(device)
         return compiled(_canonical_state(fs), _canonical(wing_cmd), _canonical(coef_scale), _canonical(wind_w))
 
     return call

@@ -127,3 +127,12 @@ def test_fast_path_leaves_the_env_at_its_last_state():
     env = FlySquirrelVecEnv(dataclasses.replace(EnvConfig(num_envs=2, durations_s=(0.5,))), seed=0)
     fly_episode(env, fixed_wings("after-b", env), seed=0, record=False, steps_per_call=7)
     assert env.fs.step.tolist() == [245, 245]  # 240 steps rounded up to chunks of 7
+
+
+def test_compile_options_by_device():
+    # CPU: the step's C++ wrapper; CUDA: CUDA graphs (chosen by the model's device, nothing CPU-only otherwise)
+    from flysquirrel.sim.flight import COMPILE_OPTIONS
+    from flysquirrel.sim.multistep import compile_options
+
+    assert compile_options("cpu") == COMPILE_OPTIONS
+    assert compile_options("cuda:0") == {"triton.cudagraphs": True}
