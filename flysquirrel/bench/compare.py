@@ -209,6 +209,8 @@ def bench_compare(
             "flysquirrel_env_steps_per_s": fs_k,
             "crazyflow_env_steps_per_s": cf_k,
             "ratio": fs_k / cf_k,
+            "cpu_ratio": median("flysquirrel_cpu_env_steps_per_s", multi_rounds)
+            / median("crazyflow_cpu_env_steps_per_s", multi_rounds),
             "flysquirrel_speedup_over_one_step": fs_k / fs_median,
             "crazyflow_speedup_over_one_step": cf_k / cf_median,
             "rounds": multi_rounds,

@@ -180,6 +180,7 @@ def test_multistep_rounds_interleave_both_simulators_at_k_steps_per_call(tmp_pat
     assert r["ratio"] == pytest.approx(2.0)
     m = r["multistep"]
     assert m["steps_per_call"] == 4 and m["ratio"] == pytest.approx(4.0)
+    assert m["cpu_ratio"] == pytest.approx(4.0)  # the fake's CPU-time rates are its wall-clock ones
     assert m["flysquirrel_speedup_over_one_step"] == pytest.approx(3.0)
     assert m["crazyflow_speedup_over_one_step"] == pytest.approx(1.5)
     assert len(m["rounds"]) == len(r["rounds"]) == 2
