@@ -221,9 +221,11 @@ def fly_episode(
     fast: an open-loop controller (`open_loop`: the fixed modes, schedules, relative windows) on the env
     itself flies `steps_per_call` steps per call (`fly_open_loop`): the same metrics and log, bit for bit
     eager (tests/test_rollout_fast.py); compile=True compiles that chunk (worth it for long runs only: it
-    compiles once per batch size and controller kind). Any other controller steps the env one step per call.
+    compiles once per batch size and controller kind). Any other controller, and an env built with
+    compile=True (its compiled step beats an eager chunk at large N) unless compile=True here, step the env
+    one step per call.
     """
-    if fast and _fast_path_applies(env, wings, record):
+    if fast and _fast_path_applies(env, wings, record, compiled_env_ok=compile):
         return fly_open_loop(env, wings, seed=seed, record=record, steps_per_call=steps_per_call, compile=compile)
     obs, _ = env.reset(seed=seed)
     n = env.num_envs
@@ -283,11 +285,14 @@ def fly_episode(
     return metrics, (_stack(frames, env.model.dt_s) if record else None)
 
 
-def _fast_path_applies(env, wings: WingController, record: bool) -> bool:
-    """The env's own step (not a subclass' or a block view's) and a controller marked `open_loop`; with a log,
-    every env must end at the same step (the one-step path logs the autoreset episodes past an early end)."""
+def _fast_path_applies(env, wings: WingController, record: bool, compiled_env_ok: bool = False) -> bool:
+    """The env's own step (not a subclass' or a block view's, nor a compiled env's unless compiled_env_ok) and
+    a controller marked `open_loop`; with a log, every env must end at the same step (the one-step path logs
+    the autoreset episodes past an early end)."""
     if getattr(wings, "open_loop", None) is None or type(env) is not FlySquirrelVecEnv:
         return False
+    if not compiled_env_ok and getattr(env._step_fn, "__name__", "") == "compiled_step":
+        return False  # FlySquirrelVecEnv(compile=True): its compiled step beats an eager chunk at large N
     if not record:
         return True
     limit = _limit(env)

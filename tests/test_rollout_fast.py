@@ -141,3 +141,19 @@ def test_evaluate_blocks_of_open_loop_controllers_take_the_fast_path_bit_for_bit
     assert calls == [True]
     for name in factories:
         _assert_same(slow[name], fast[name])
+
+
+def test_a_compiled_env_keeps_its_compiled_step(monkeypatch):
+    # FlySquirrelVecEnv(compile=True) flies its own compiled step one step per call, not an eager chunk;
+    # the compiled step is stubbed by the eager one under the compiled step's name (no compilation here)
+    env = FlySquirrelVecEnv(BASE, seed=5)
+    eager = env._step_fn
+    calls = []
+
+    def compiled_step(*args):
+        calls.append(1)
+        return eager(*args)
+
+    env._step_fn = compiled_step
+    fly_episode(env, fixed_wings("open", env), seed=7, record=False)
+    assert len(calls) == 264
