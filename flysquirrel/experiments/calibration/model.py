@@ -122,7 +122,8 @@ class CellModel:
     place (`_load_params`), so the compiled step is reused, not rebuilt (a new model would compile anew).
     steps_per_call: control steps per call (`sim.multistep.build_speed_fn`; 1: `build_step_fn`, one per call).
     Eager, every K flies the same numbers bit for bit; compiled, K steps are one graph (the fixed cost of a
-    call paid once per K steps; compiling takes longer with K: README, Speed).
+    call paid once per K steps: 4.9x faster per batch at K = 8, the cells identical; compiling takes longer
+    with K, ~3.5 min at K = 8 on a quiet core, up to 12 min on a loaded machine: README, Speed).
     """
 
     def __init__(self, flight: FlightConfig = FlightConfig(), *, batch_members: int = 256,
@@ -171,7 +172,6 @@ class CellModel:
         v_b, v_e = fly(model, step_fn, len(theta) * DRONES_PER_MEMBER, self.dtype, self.device)
         self.batches += 1
         return v_b.reshape(-1, DRONES_PER_MEMBER)[:p], v_e.reshape(-1, DRONES_PER_MEMBER)[:p]
-
 
     def _build(self, model: FlightModel, *, compile: bool):
         if self.steps_per_call == 1:
