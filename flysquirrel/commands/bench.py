@@ -38,6 +38,10 @@ class BenchSimArgs:
     malloc_tuning: bool = False
     """Run the workers with the glibc malloc settings of `bench.sim.MALLOC_TUNING` (on the 2-core CPU: no
     effect beyond the machine's noise; README, Speed)."""
+    steps_per_call: tuple[int, ...] = (1,)
+    """Control steps per call K: 1 is the env's step (`build_step_fn`), K > 1 flies K steps in one call
+    (`sim.multistep.build_multistep_fn`, one graph; compiling unrolls the K steps). Two or more values: each
+    row also gets the per-call overhead (the intercept of call time against K)."""
     json: bool = False
     """Print {"results": [...]} as JSON."""
 
@@ -81,6 +85,24 @@ class BenchCompareArgs:
     """Interleaved rounds (flysquirrel, crazyflow, flysquirrel, ...): the machine's noise hits both."""
     crazyflow_python: Path | None = None
     """A python that can import crazyflow==0.4.0 (default: this one; `pip install -e '.[compare]'`)."""
+    steps_per_call: int = 1
+    """K > 1: also K control steps per call on both sides in every round (flysquirrel's compiled multi-step
+    call, crazyflow's `sim.step(K)`), reported under "multistep"."""
+    json: bool = False
+    """Print the result as JSON."""
+
+
+@dataclass(frozen=True)
+class BenchRolloutArgs:
+    """Whole rollouts one step per call against many steps per call, timed in one run (`bench.rollout`):
+    the calibration's compiled cell model and the oracle's search."""
+
+    workloads: tuple[Literal["calibration", "oracle", "gym"], ...] = ("calibration", "oracle")
+    """Which rollouts to time (gym: the one-drone env, eager against compiled, CPU time per step)."""
+    rounds: int = 3
+    """Interleaved rounds (one step per call, many, one, ...); medians are compared."""
+    steps_per_call: int = 8
+    """K of the calibration's compiled chunk (the oracle flies rollout's DEFAULT_CHUNK, eager)."""
     json: bool = False
     """Print the result as JSON."""
 
@@ -139,14 +161,16 @@ def run_sim(args: BenchSimArgs) -> int:
 
     def show(row: dict) -> None:
         if not args.json:
-            print(f"{row['task']:6s} {row['mode']:9s} N={row['num_envs']:5d} substeps={row['substeps']}: "
+            overhead = f", overhead {row['overhead_us']:.0f} us/call" if "overhead_us" in row else ""
+            print(f"{row['task']:6s} {row['mode']:9s} N={row['num_envs']:5d} substeps={row['substeps']} "
+                  f"K={row['steps_per_call']:3d}: "
                   f"{row['env_steps_per_s']:>12,.0f} env-steps/s (best {row['env_steps_per_s_best']:>12,.0f}; "
-                  f"{row['step_us']:8.1f} us/step), peak RSS {row['peak_mem_mb']:.0f} MB, "
-                  f"warm-up {row['warmup_s']:.1f} s", flush=True)
+                  f"{row['step_us']:8.1f} us/step, {row['call_us']:8.1f} us/call{overhead}), "
+                  f"peak RSS {row['peak_mem_mb']:.0f} MB, warm-up {row['warmup_s']:.1f} s", flush=True)
 
     rows = bench_sim(num_envs=args.num_envs, substeps=args.substeps, modes=args.modes, seconds=args.seconds,
-                     threads=args.threads, device=args.device, malloc_tuning=args.malloc_tuning, on_row=show,
-                     task=args.task)
+                     threads=args.threads, device=args.device, malloc_tuning=args.malloc_tuning,
+                     steps_per_call=args.steps_per_call, on_row=show, task=args.task)
     if args.json:
         print(json.dumps({"results": rows}, indent=2))
     return 0
@@ -191,7 +215,26 @@ def run_compare(args: BenchCompareArgs) -> int:
     from flysquirrel.bench.compare import run_compare as compare
 
     return compare(num_envs=args.num_envs, seconds=args.seconds, rounds=args.rounds,
-                   crazyflow_python=args.crazyflow_python, as_json=args.json)
+                   crazyflow_python=args.crazyflow_python, as_json=args.json, steps_per_call=args.steps_per_call)
+
+
+def run_rollout(args: BenchRolloutArgs) -> int:
+    import sys
+
+    from flysquirrel.bench.rollout import bench_rollout
+
+    if args.rounds < 1 or args.steps_per_call < 1:
+        raise ConfigError("--rounds and --steps-per-call must be >= 1")
+    result = bench_rollout(workloads=args.workloads, rounds=args.rounds, steps_per_call=args.steps_per_call,
+                           progress=lambda msg: print(msg, file=sys.stderr if args.json else sys.stdout, flush=True))
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    for name in args.workloads:
+        r = result[name]
+        print(f"{name}: one step per call {r['one_step_s']:.2f} s, many steps per call {r['multistep_s']:.2f} s: "
+              f"{r['speedup']:.2f}x faster (medians of {args.rounds} interleaved rounds)")
+    return 0
 
 
 def run_train(args: BenchTrainArgs) -> int:
