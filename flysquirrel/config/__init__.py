@@ -15,6 +15,7 @@ from flysquirrel.config.demos import (
 )
 from flysquirrel.config.flight import (
     INTEGRATORS,
+    WING_LAYOUTS,
     AeroConfig,
     ControlConfig,
     FlightConfig,
@@ -68,6 +69,7 @@ __all__ = [
     "TriggerConfig",
     "VaeConfig",
     "VehicleConfig",
+    "WING_LAYOUTS",
     "WingGeometry",
     "get_preset",
     "to_dict",

@@ -112,6 +112,10 @@ class VehicleConfig:
         return self.mass_kg * self.gravity_m_s2
 
 
+WING_LAYOUTS = ("symmetric", "differential")
+"""How the two wing servos are commanded (ServoConfig.wings): one command for both, or one each."""
+
+
 @dataclass(frozen=True)
 class ServoConfig:
     """Two MG92B servos driving both wings together (SPEC §2), or an ideal actuator (the paper's simulator)."""
@@ -124,10 +128,16 @@ class ServoConfig:
     """Maximum servo speed, deg/s (MG92B ~0.1 s per 60 deg)."""
     delay_s: float = 0.02
     """Command delay, s: one 50 Hz PWM period. Rounded to whole control steps."""
+    wings: Literal["symmetric", "differential"] = "symmetric"
+    """'symmetric': one command drives both servos, one mirrored membrane pair (the paper, §III: "for
+    simplicity"); 'differential': each servo has its own command, delay line and rate limit, each membrane its
+    own force at its own centroid (sim/wing_pair.py); the wing command is then (N, 2) = (left, right)."""
 
     def __post_init__(self) -> None:
         if self.model not in ("mg92b", "ideal"):
             raise ConfigError(f"servo.model must be 'mg92b' or 'ideal', got {self.model!r}")
+        if self.wings not in WING_LAYOUTS:
+            raise ConfigError(f"servo.wings must be one of {WING_LAYOUTS}, got {self.wings!r}")
         _positive("servo.rate_limit_deg_s", self.rate_limit_deg_s)
         if self.delay_s < 0:
             raise ConfigError(f"servo.delay_s must be >= 0, got {self.delay_s}")

@@ -39,8 +39,8 @@ class ActuatorPath:
 
     thrust0_n: Tensor  # (N, 4) N, static thrust at the start of the period
     thrust_target_n: Tensor  # (N, 4) N, value the lag tends to (command, ceiling and sag applied)
-    opening0: Tensor  # (N,) opening at the start of the period
-    opening_delta: Tensor  # (N,) delayed servo target - opening0
+    opening0: Tensor  # (N,) opening at the start of the period; (N, 2) = (left, right) for two wings
+    opening_delta: Tensor  # (N,) or (N, 2) delayed servo target - opening0
 
 
 def thrust_at(path: ActuatorPath, j: int, *, params) -> Tensor:
@@ -93,11 +93,17 @@ def motor_step(thrust_n: Tensor, thrust_cmd_n: Tensor, *, tau_s: float | Tensor,
 
 
 def servo_delay(cmd_queue: Tensor, wing_cmd: Tensor) -> tuple[Tensor, Tensor]:
-    """The servo's delay line: (target (N,), queue (N, K)); the oldest command is the target now."""
+    """The servo's delay line: (target, queue); the oldest command is the target now.
+
+    One command (N,): queue (N, K), target (N,). Two wings' commands (N, 2) = (left, right), each servo its own
+    delay line: queue (N, 2K) of (left, right) pairs, oldest pair first, target (N, 2).
+    """
     if cmd_queue.shape[1] == 0:
         return wing_cmd, cmd_queue
     pending = cmd_queue.unbind(1)
-    return pending[0], stack_last(*pending[1:], wing_cmd)  # shift the delay line by one step
+    if wing_cmd.dim() == 1:
+        return pending[0], stack_last(*pending[1:], wing_cmd)  # shift the delay line by one step
+    return stack_last(pending[0], pending[1]), stack_last(*pending[2:], *wing_cmd.unbind(-1))  # by one pair
 
 
 def servo_step(
@@ -105,9 +111,11 @@ def servo_step(
 ) -> tuple[Tensor, Tensor]:
     """One control period of the servo: delay line, then rate limit. Returns (opening, queue) at its end.
 
+    opening (N,) with wing_cmd (N,), or both (N, 2) for two servos (`servo_delay`'s queue layouts).
+
     A command blip shorter than the time the servo needs to travel is mostly filtered out
     (paper §IV-B: 'this fast action sequence can't be followed by our servo').
     """
     target, cmd_queue = servo_delay(cmd_queue, wing_cmd)
-    max_step = rate_per_s * dt_s
+    max_step = rate_per_s * dt_s if opening.dim() == 1 else as_column(rate_per_s * dt_s)  # (N, 2): both servos
     return opening + torch.clamp(target - opening, -max_step, max_step), cmd_queue

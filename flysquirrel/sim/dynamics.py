@@ -13,6 +13,8 @@ Model (SPEC §2, §4), every force and moment taken about the current CoG:
 - CoG shift: the CoG moves back by (m_wing / m) * wing_cog_shift * opening along x_b, so the moment
   arms of thrust and wing force change with the opening. Ignored: the change of inertia with the
   opening and the momentum of the moving membrane (both below 1 %).
+- Two wings on their own (params.wings = 'differential', `wing_pair.py`): openings (N, 2), each membrane's
+  force at its own centroid with its own air velocity, the CoG shifted in x and y by both openings.
 - Time stepping (`integrators.py`): inside a control period the thrust and opening follow their exact
   curves (`actuators.py`); the integrator is looked up by the parameters' name (`DynamicsParams.integrator`).
 """
@@ -38,6 +40,10 @@ from flysquirrel.sim.integrators import HELD_STEPS, PERIOD_STEPS
 from flysquirrel.sim.params import ROTOR_SPIN, DynamicsParams
 from flysquirrel.sim.rotation import component_major, cross, quat_rotate, quat_rotate_inverse, stack_last
 from flysquirrel.sim.rotor import rotor_aero
+from flysquirrel.sim.tables import grid_cell as _grid_cell
+from flysquirrel.sim.tables import interp_uniform
+from flysquirrel.sim.tables import lerp_cell as _lerp
+from flysquirrel.sim.wing_pair import wing_pair, wing_pair_wrench
 
 __all__ = [
     "ROTOR_SPIN",
@@ -67,8 +73,8 @@ class VehicleState:
     quat_wb: Tensor  # (N, 4) w, x, y, z, body -> world
     ang_vel_b: Tensor  # (N, 3) rad/s, body FRD
     thrust_n: Tensor  # (N, 4) N, static thrust of motors 1..4 (after the lag; sets the rotor speed)
-    wing_opening: Tensor  # (N,) in [0, 1], actual servo position (0 folded, 1 open)
-    wing_cmd_queue: Tensor  # (N, K) pending wing commands, oldest first (K = servo delay steps)
+    wing_opening: Tensor  # (N,) in [0, 1], actual servo position (0 folded, 1 open); (N, 2) = (left, right)
+    wing_cmd_queue: Tensor  # (N, K) pending wing commands, oldest first (K = servo delay steps); (N, 2K) pairs
     energy_j: Tensor | None = None  # (N,) J drawn from the battery in this flight (stays 0 when sag is off)
     acc_w: Tensor | None = None  # (N, 3) m/s^2, acceleration of the last substep (midpoint predictor)
     ang_acc_b: Tensor | None = None  # (N, 3) rad/s^2, angular acceleration of the last substep
@@ -84,7 +90,8 @@ class VehicleState:
 
     @staticmethod
     def hover(num_envs: int, params: DynamicsParams, *, device=None, dtype=torch.float32) -> VehicleState:
-        """At rest, level, motors at hover thrust, wings folded (vectors stored component-major)."""
+        """At rest, level, motors at hover thrust, wings folded (vectors stored component-major); two openings
+        (N, 2) and a queue of pairs (N, 2K) with params.wings = 'differential'."""
 
         def zeros(k: int) -> Tensor:
             return torch.zeros(k, num_envs, device=device, dtype=dtype).T  # (N, k), component-major
@@ -100,8 +107,8 @@ class VehicleState:
             quat_wb=quat,
             ang_vel_b=zeros(3),
             thrust_n=component_major(hover_n.expand(num_envs, 4)),
-            wing_opening=torch.zeros(num_envs, device=device, dtype=dtype),
-            wing_cmd_queue=zeros(params.servo_delay_steps),
+            wing_opening=zeros(2) if params.differential_on else torch.zeros(num_envs, device=device, dtype=dtype),
+            wing_cmd_queue=zeros(params.servo_delay_steps * (2 if params.differential_on else 1)),
             energy_j=torch.zeros(num_envs, device=device, dtype=dtype),
             acc_w=zeros(3),
             ang_acc_b=zeros(3),
@@ -113,37 +120,6 @@ class VehicleState:
 
 def _zeros_vec(n: int, like: Tensor) -> Tensor:
     return torch.zeros(3, n, device=like.device, dtype=like.dtype).T  # (N, 3), component-major
-
-
-# ----------------------------------------------------------------------------- tables
-
-
-def interp_uniform(table: Tensor, x: Tensor) -> Tensor:
-    """Linear interpolation of table (M,) or (M, k) sampled uniformly on [0, 1], at x (N,) -> (N,), (N, k).
-
-    An (M, k) table gives a component-major (N, k) result (rotation.py, layout).
-    """
-    return _lerp(table, *_grid_cell(x, table.shape[0]))
-
-
-def _grid_cell(x: Tensor, size: int) -> tuple[Tensor, Tensor]:
-    """Cell i0 in [0, size - 2] of x (N,) on a uniform grid of `size` points over [0, 1], and frac in it."""
-    m = size - 1
-    pos = x.clamp(0.0, 1.0) * m
-    i0 = pos.floor().long().clamp(max=m - 1)
-    return i0, pos - i0.to(pos.dtype)
-
-
-def _lerp(table: Tensor, i0: Tensor, frac: Tensor) -> Tensor:
-    """table[i0] + (table[i0 + 1] - table[i0]) frac for a table (M,) or (M, k), -> (N,) or (N, k).
-
-    Gathers along the contiguous grid axis: the (M, k) table is read as k rows (k, M), which gives
-    the component-major result directly.
-    """
-    rows = table.mT.contiguous() if table.dim() > 1 else table  # (k, M) or (M,)
-    lo, hi = rows.index_select(-1, i0), rows.index_select(-1, i0 + 1)
-    value = lo + (hi - lo) * frac
-    return value.mT if table.dim() > 1 else value
 
 
 # ----------------------------------------------------------------------------- forces
@@ -169,17 +145,24 @@ def body_wrench(
     """Total force and torque on the vehicle, body frame, about the current CoG.
 
     thrust_n: (N, 4) static motor thrust, N. coef_scale: (N, 2) per-episode (k_L, k_D).
+    wing_opening: (N,) one opening for both wings, or (N, 2) = (left, right) with params.wings = 'differential'.
     wind_w: (N, 3) air velocity, world, m/s.
     Returns force_b (N, 3) N (gravity excluded) and torque_b (N, 3) N m.
     """
-    cog_x = params.cog_shift_m * wing_opening  # (N,)
+    if params.differential_on:  # openings (N, 2): each membrane on its own, CoG shifted in x and y (wing_pair.py)
+        pair = wing_pair(wing_opening, params=params)
+        cog_x = pair.cog_b[:, 0]
+        arm_y = params.motor_pos_b[:, 1] - pair.cog_b[:, 1:2]  # (N, 4) hub y from the current CoG, m
+    else:
+        pair = None
+        cog_x = params.cog_shift_m * wing_opening  # (N,)
+        arm_y = params.motor_pos_b[:, 1]  # (4,) m
     arm_x = params.motor_pos_b[:, 0] - cog_x.unsqueeze(-1)  # (N, 4) hub x from the current CoG, m
-    arm_y = params.motor_pos_b[:, 1]  # (4,) m
     vel_air_b = quat_rotate_inverse(quat_wb, vel_w - wind_w)  # at the CoG
     thrust, omega, h_force_x, h_force_y, h_torque_z = _rotors(vel_air_b, ang_vel_b, thrust_n, arm_x, arm_y, params)
     p, q, _ = ang_vel_b.unbind(-1)
     # thrust along -z_b at r_i - cog: tau = (-y_i T_i, (x_i - cog_x) T_i, 0) summed over motors
-    tau_x = -(thrust @ arm_y)
+    tau_x = -(thrust @ arm_y) if pair is None else -(thrust * arm_y).sum(-1)
     tau_y = (thrust * arm_x).sum(-1)
     tau_z = h_torque_z - params.torque_per_thrust_m * (thrust @ params.rotor_spin)
     # gyroscopic: -w x (J_R Omega_r e_z) = J_R Omega_r (-q, p, 0)
@@ -190,6 +173,9 @@ def body_wrench(
     force_b = force_b + body_drag_force(
         vel_air_b, cda_m2=params.body_cda_col, air_density_kg_m3=params.air_density_kg_m3
     )
+    if pair is not None:
+        wing_force_b, wing_moment_b = wing_pair_wrench(vel_air_b, ang_vel_b, pair, coef_scale, params=params)
+        return force_b + wing_force_b, torque_b + wing_moment_b
     # wing: flat plate at the membrane centroid r_c (relative to the current CoG)
     # (the tables are sampled on one opening grid: the grid cell is found once)
     cell = _grid_cell(wing_opening, params.wing_area_m2.shape[0])
@@ -276,8 +262,14 @@ def physics_step(
     2. servo delay line: the target the servo moves to during this period,
     3. the integrator over the period (`integrators.PERIOD_STEPS[params.integrator]`, `substeps` steps) with
        the exact thrust and opening curves (`actuators.py`); it returns the state at the period's end.
-    thrust_cmd_n: (N, 4) N from the mixer. wing_cmd: (N,) in [0, 1].
+    thrust_cmd_n: (N, 4) N from the mixer. wing_cmd: (N,) in [0, 1]; (N, 2) = (left, right) with
+    params.wings = 'differential' (each servo its own delay line and rate limit).
     """
+    if wing_cmd.dim() != (2 if params.differential_on else 1):
+        raise ValueError(
+            f"wing_cmd of shape {tuple(wing_cmd.shape)} does not fit wings={params.wings!r}: give (N,) for "
+            "'symmetric', (N, 2) = (left, right) for 'differential' (FlightConfig.servo.wings)"
+        )
     target_n = thrust_cmd_n.clamp(max=params.thrust_max_col)
     energy_j = state.energy_j
     if params.battery_on:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-from flysquirrel.config import INTEGRATORS, FlightConfig
+from flysquirrel.config import INTEGRATORS, WING_LAYOUTS, FlightConfig
 from flysquirrel.errors import ConfigError
 
 # Rotor spin directions s_i (+1: spin vector along +z_b, i.e. CW seen from above), motors 1..4 =
@@ -84,6 +84,10 @@ class DynamicsParams:
     battery_sag_per_j: float = 0.0  # fractional thrust loss per J drawn; 0 = off
     propulsive_efficiency: float = 0.5  # ideal induced power / electrical power (battery model)
     compile_substeps: bool = False  # torch.compile the integrator's substep alone (many substeps, small N)
+    # ---- two wings on their own (ServoConfig.wings, sim/wing_pair.py); the defaults keep the symmetric model
+    wings: str = "symmetric"  # 'symmetric': opening (N,), one membrane pair; 'differential': openings (N, 2)
+    wing_left_centroid_b: Tensor | None = None  # (M, 3) m, LEFT membrane's centroid rel. the folded CoG (y < 0)
+    wing_half_mass_ratio: float = 0.0  # m_wing / (2 m): one membrane's share of the mass (lateral CoG shift)
 
     # ---- derived once in __post_init__ (not arguments): the step reads these, never the raw fields
     physics_dt_s: float = field(init=False)
@@ -104,12 +108,24 @@ class DynamicsParams:
     lag_mean: tuple[Scalar, ...] = field(init=False, repr=False)  # mean of exp(-t / tau) over substep i
     servo_travel: tuple[Scalar, ...] = field(init=False, repr=False)  # r t_j, j = 0..2S
     servo_half_inv_rate: Scalar = field(init=False, repr=False)  # 1 / (2 r)
+    differential_on: bool = field(init=False)  # wings == 'differential'
+    wing_half_area_m2: Tensor | None = field(init=False, repr=False)  # (M,) one membrane: wing_area_m2 / 2
+    wing_right_centroid_b: Tensor | None = field(init=False, repr=False)  # (M, 3) left centroid mirrored in y
 
     def __post_init__(self) -> None:
         if self.wing_centroid_b.shape[0] != self.wing_area_m2.shape[0]:
             raise ConfigError(
                 f"wing_area_m2 ({self.wing_area_m2.shape[0]} openings) and wing_centroid_b "
                 f"({self.wing_centroid_b.shape[0]}) must be sampled on the same opening grid"
+            )
+        if self.wings not in WING_LAYOUTS:
+            raise ConfigError(f"wings must be one of {WING_LAYOUTS}, got {self.wings!r}")
+        differential = self.wings == "differential"
+        if differential and (self.wing_left_centroid_b is None
+                             or self.wing_left_centroid_b.shape != self.wing_centroid_b.shape):
+            raise ConfigError(
+                "wings='differential' needs wing_left_centroid_b, the left membrane's own centroid (M, 3) on the "
+                "opening grid of wing_area_m2 (DynamicsParams.from_config fills it from sim.wing.membrane_table)"
             )
         if self.integrator not in INTEGRATORS:
             raise ConfigError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
@@ -149,6 +165,14 @@ class DynamicsParams:
             "servo_half_inv_rate": 0.5 / rate,
         }
         derived["rotor_aero_on"] = derived["rotor_inflow_on"] or derived["rotor_drag_on"]
+        derived["differential_on"] = differential
+        derived["wing_half_area_m2"] = 0.5 * self.wing_area_m2 if differential else None  # exact halving
+        derived["wing_right_centroid_b"] = (
+            self.wing_left_centroid_b * self.wing_left_centroid_b.new_tensor((1.0, -1.0, 1.0)) if differential else None
+        )
+        if differential:  # openings (N, 2): per-env servo factors as columns (N, 1) that broadcast over both wings
+            derived["servo_travel"] = tuple(_column(x) for x in derived["servo_travel"])
+            derived["servo_half_inv_rate"] = _column(derived["servo_half_inv_rate"])
         for name, value in derived.items():
             object.__setattr__(self, name, value)
 
@@ -200,6 +224,9 @@ class DynamicsParams:
             wing_normal_coef_max=aero.wing_normal_coef_max,
             battery_sag_per_j=v.battery_sag_per_kj / 1000.0,
             propulsive_efficiency=v.propulsive_efficiency,
+            wings=cfg.servo.wings,
+            wing_left_centroid_b=t(table.left_centroid_b_m),
+            wing_half_mass_ratio=0.5 * v.wing_mass_kg / v.mass_kg,
         )
 
 

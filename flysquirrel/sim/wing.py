@@ -368,21 +368,26 @@ class MembraneTable:
     opening: Tensor  # (M,) in [0, 1], uniform
     area_m2: Tensor  # (M,) total area of BOTH wings, m^2
     centroid_b_m: Tensor  # (M, 3) area centroid of both wings together, body FRD, m (y = 0)
+    left_centroid_b_m: Tensor | None = None  # (M, 3) the LEFT wing's own centroid, m (y < 0; right: y mirrored)
 
 
 def membrane_table(geom: WingGeometry, num: int = 101, *, dtype: torch.dtype = torch.float64) -> MembraneTable:
     """Tabulate both wings' membrane area and centroid at `num` uniform openings in [0, 1].
 
     Validates the geometry first (ConfigError if it cannot assemble). The right wing mirrors the left in y,
-    so the pair's centroid has the left wing's x, y = 0, and z = the membrane plane.
+    so the pair's centroid has the left wing's x, y = 0, and z = the membrane plane; `left_centroid_b_m` keeps
+    the left wing's own y (the two-wing model, sim/wing_pair.py).
     """
     if num < 2:
         raise ConfigError(f"membrane_table needs num >= 2 openings, got {num}")
     validate_geometry(geom)
     opening = torch.linspace(0.0, 1.0, num, dtype=torch.float64)
     area, centroid, _ = wing_area_centroid(geom, opening)
-    centroid_b = torch.stack((centroid[:, 0], torch.zeros_like(area), torch.full_like(area, geom.membrane_z_m)), dim=-1)
-    return MembraneTable(opening=opening.to(dtype), area_m2=(2.0 * area).to(dtype), centroid_b_m=centroid_b.to(dtype))
+    plane_z = torch.full_like(area, geom.membrane_z_m)
+    centroid_b = torch.stack((centroid[:, 0], torch.zeros_like(area), plane_z), dim=-1)
+    left_b = torch.stack((centroid[:, 0], centroid[:, 1], plane_z), dim=-1)
+    return MembraneTable(opening=opening.to(dtype), area_m2=(2.0 * area).to(dtype), centroid_b_m=centroid_b.to(dtype),
+                         left_centroid_b_m=left_b.to(dtype))
 
 
 def interp_table(table: MembraneTable, opening: Tensor) -> tuple[Tensor, Tensor]:
