@@ -1,7 +1,9 @@
 """The batched wing-control env, following gymnasium 1.x's `VectorEnv` contract with torch tensors.
 
 The backstepping controller tracks the reference inside every step; the policy commands only the
-wings, a in [0, 1] (0 folded, 1 open). Episodes are the reference's phases 1-4 plus the 0.5 s rest;
+wings, a in [0, 1] (0 folded, 1 open): one command for both (action shape (1,), the paper) or, with
+`EnvConfig.wings = "differential"`, one per wing (left, right), action shape (2,), and the state's a_{t-1}
+one per wing (`tasks.brake.state_names`). Episodes are the reference's phases 1-4 plus the 0.5 s rest;
 the end of the reference ends the task (`terminated`); `truncated` only flags an optional shorter
 step limit (a time-out, to bootstrap). Autoreset is SAME_STEP, as gymnasium's own vector envs: the
 returned observation of a finished env is already its next episode's first one; the last one is in
@@ -36,7 +38,7 @@ from torch import Tensor
 
 from flysquirrel import paper, tasks
 from flysquirrel.config import EnvConfig, FlightConfig, seeds
-from flysquirrel.errors import SimulationError
+from flysquirrel.errors import ConfigError, SimulationError
 from flysquirrel.sim.flight import FlightModel, FlightState, build_step_fn
 from flysquirrel.tasks.base import Task, where_fields
 from flysquirrel.tasks.brake import (  # noqa: F401  (the paper's layout and reward, re-exported)
@@ -51,6 +53,17 @@ from flysquirrel.tasks.brake import (  # noqa: F401  (the paper's layout and rew
 
 HISTORY = paper.HISTORY
 """The paper's default history (3 states). Read a run's own from `env.history` (its task) or the policy file."""
+
+
+def flight_with_wings(cfg: EnvConfig, flight: FlightConfig) -> FlightConfig:
+    """The flight config the env flies: its servo layout set from EnvConfig.wings (the one place an env user sets
+    it); a ConfigError where the flight config asks for two wings and the env for one."""
+    if flight.servo.wings == cfg.wings:
+        return flight
+    if flight.servo.wings != "symmetric":
+        raise ConfigError(f"flight.servo.wings={flight.servo.wings!r} but EnvConfig.wings={cfg.wings!r}; set "
+                          f"EnvConfig(wings={flight.servo.wings!r}) (the env's action layout sets the simulator's)")
+    return dataclasses.replace(flight, servo=dataclasses.replace(flight.servo, wings=cfg.wings))
 
 
 class FlySquirrelVecEnv(gym.vector.VectorEnv):
@@ -68,11 +81,15 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
         compile: bool = False,
         task: Task | None = None,
     ) -> None:
+        flight = flight_with_wings(cfg, flight)
         self.cfg, self.flight = cfg, flight
         self.device = torch.device(flight.sim.device)
         self.dtype = getattr(torch, flight.sim.dtype)
         self.task = task or tasks.from_config(cfg, flight, model=model, device=self.device, dtype=self.dtype)
         self._nominal_model = self.model = self.task.model  # the reference bank; `model` has the per-env vehicle
+        if self.model.dyn.wings != cfg.wings:
+            raise ConfigError(f"the flight model flies wings={self.model.dyn.wings!r}, the env wants "
+                              f"{cfg.wings!r}; build the model from a FlightConfig with servo.wings={cfg.wings!r}")
         self.num_envs = n = cfg.num_envs
         self.history = self.task.history
         """States per observation (the task's)."""
@@ -82,7 +99,9 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
         self.single_observation_space = gym.spaces.Box(
             np.tile(low, self.history), np.tile(high, self.history), (self.history * self.state_dim,), np.float32
         )
-        self.single_action_space = gym.spaces.Box(0.0, 1.0, (1,), np.float32)
+        # EnvConfig.wings: one command for both wings (N,), or (left, right) (N, 2)
+        self._action_shape = (n,) if cfg.wings == "symmetric" else (n, 2)
+        self.single_action_space = gym.spaces.Box(0.0, 1.0, self._action_shape[1:] or (1,), np.float32)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, n)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, n)
         self._step_fn = build_step_fn(self._nominal_model, compile=compile)  # once, whatever the task
@@ -96,7 +115,7 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
         self._set_episode()
         self.fs = FlightState.initial(self.model, self.episode.ref_idx)
         self.coef_scale = torch.ones(n, 2, **kw)
-        self.prev_action = torch.zeros(n, **kw)
+        self.prev_action = torch.zeros(self._action_shape, **kw)
         self.speed_at_b = torch.zeros(n, **kw)
         self.history_buf = torch.zeros(n, self.history, self.state_dim, **kw)
         self.last_thrust_cmd = torch.zeros(n, 4, **kw)
@@ -119,7 +138,7 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
     def step(self, actions: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, dict]:
         """1. clip the action to [0, 1]; 2. fly one control period; 3. reward terms;
         4. terminated / truncated; 5. observation; 6. reset the finished envs (SAME_STEP)."""
-        action = torch.as_tensor(actions, device=self.device, dtype=self.dtype).reshape(self.num_envs)
+        action = torch.as_tensor(actions, device=self.device, dtype=self.dtype).reshape(self._action_shape)
         action = action.clamp(0.0, 1.0)
         speed_before = self.fs.vehicle.vel_w[:, 0]
         step_before = self.fs.step
@@ -176,7 +195,7 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
         m = mask.unsqueeze(-1)
         self.coef_scale = torch.where(m, tasks.brake.coef_scale_draw(self.cfg, self.flight, self._gen,
                                                                      self.coef_scale), self.coef_scale)
-        self.prev_action = torch.where(mask, torch.zeros_like(self.prev_action), self.prev_action)
+        self.prev_action = where_fields(mask, torch.zeros_like(self.prev_action), self.prev_action)
         self.speed_at_b = torch.where(mask, torch.zeros_like(self.speed_at_b), self.speed_at_b)
         # history at reset: s_0 repeated (the same padding the demonstration windows use)
         s0 = self.state_vector().unsqueeze(1).expand(-1, self.history, -1)

@@ -6,7 +6,9 @@
 `import flysquirrel` registers the id (flysquirrel/__init__.py); `gymnasium.make("flysquirrel:FlySquirrel-v0")`
 imports the package itself first. Both classes are the package's envs (`env.FlySquirrelEnv`, `env.FlySquirrelVecEnv`)
 plus `render_mode="rgb_array"`; keyword arguments other than cfg, flight, seed and render_mode replace fields of
-the EnvConfig, e.g. `gymnasium.make("FlySquirrel-v0", durations_s=(2.3,), randomize_coefs=False)`.
+the EnvConfig, e.g. `gymnasium.make("FlySquirrel-v0", durations_s=(2.3,), randomize_coefs=False)`;
+`gymnasium.make("FlySquirrel-v0", wings="differential")` commands each wing (action Box of shape (2,); the side
+view draws each membrane at its own opening).
 
 The frame is the side view of the GIF (`plots/animation.py`: the same projection, membrane polygons and arms),
 FRAME_HEIGHT x FRAME_WIDTH RGB uint8, drawn with Pillow at twice the size and averaged down (anti-aliasing);
@@ -189,14 +191,17 @@ class SideView:
         pitch_ref = float(reference_at(model, fs.step[i : i + 1], fs.dur_idx[i : i + 1])[0][0])
         quat = v.quat_wb[i : i + 1].double().cpu().numpy()  # (1, 4)
         pos = v.pos_w[i : i + 1].double().cpu().numpy()  # (1, 3)
-        opening = float(v.wing_opening[i])
+        opening = v.wing_opening[i]  # () or (2,) = (left, right) with EnvConfig.wings = 'differential'
+        opening_l, opening_r = (float(opening), float(opening)) if opening.dim() == 0 else opening.tolist()
         track = _project(self.track_w[i, : step + 1].double().cpu().numpy())  # (k + 1, 2) screen m
         panel = self.panels[d]
         # the GIF's geometry (plots/animation.py): membranes at the actual opening, arms, oblique projection
-        left_b = _membrane_b(self.geometry, np.array([opening]))  # (1, 10, 3)
-        right_b = left_b * np.array([1.0, -1.0, 1.0])
+        left_b = _membrane_b(self.geometry, np.array([opening_l]))  # (1, 10, 3)
+        right_own = left_b if opening.dim() == 0 else _membrane_b(self.geometry, np.array([opening_r]))
+        right_b = right_own * np.array([1.0, -1.0, 1.0])  # the right wing: the left one mirrored at its opening
         arms_b = _arms_b(self.geometry).reshape(1, 10, 3)
         area_m2, _ = polygon_area_centroid(torch.as_tensor(left_b[..., :2]))
+        area_r_m2, _ = polygon_area_centroid(torch.as_tensor(right_own[..., :2]))
         centred = np.zeros((1, 3))
         far, near = (_project(_body_to_world(b, quat, centred, 1.0))[0] for b in (left_b, right_b))  # (10, 2)
         arms = _project(_body_to_world(arms_b, quat, centred, 1.0))[0].reshape(5, 2, 2)
@@ -208,8 +213,9 @@ class SideView:
         frame.paste(self._close_up(far, near, arms, pitch_ref, (frame.width - split, frame.height - top)),
                     (split, top))
         draw = ImageDraw.Draw(frame)
-        header = (f"t = {step * model.dt_s:.2f} s    v_x {float(v.vel_w[i, 0]):5.2f} m/s    wing {opening:.2f}, "
-                  f"{2e4 * float(area_m2[0]):.0f} cm^2")
+        wings = f"wing {opening_l:.2f}" if opening.dim() == 0 else f"wings L {opening_l:.2f} R {opening_r:.2f}"
+        header = (f"t = {step * model.dt_s:.2f} s    v_x {float(v.vel_w[i, 0]):5.2f} m/s    {wings}, "
+                  f"{1e4 * float(area_m2[0] + area_r_m2[0]):.0f} cm^2")
         draw.text((6 * _SS, 4 * _SS), header, fill=_INK, font=self.font)
         draw.line([(0, top), (frame.width, top)], fill=_GREY, width=_SS)
         draw.line([(split, top), (split, frame.height)], fill=_GREY, width=_SS)

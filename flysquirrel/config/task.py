@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 from flysquirrel import paper
-from flysquirrel.config.flight import TrajectoryConfig
+from flysquirrel.config.flight import WING_LAYOUTS, TrajectoryConfig
 from flysquirrel.errors import ConfigError
 
 REWARD_FORMS = ("dense", "sparse")
@@ -125,6 +126,10 @@ class EnvConfig:
     """Optional time-out shorter than the reference (sets `truncated`); None = the reference's end."""
     reward: RewardConfig = field(default_factory=RewardConfig)
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    wings: Literal["symmetric", "differential"] = "symmetric"
+    """The action layout: 'symmetric', one command a in [0, 1] for both wings (the paper), action shape (1,);
+    'differential', one per wing (left, right), action shape (2,), and the state's a_{t-1} widened to both. The
+    env flies the simulator in the same layout (it sets FlightConfig.servo.wings from this field)."""
     maneuvers: ManeuverConfig | None = None
     """None: the paper's task (the references of durations_s). A ManeuverConfig: every episode draws its own
     reference and disturbances from that family (per env; blocks of `coef_repeat` envs share draws as the
@@ -148,6 +153,8 @@ class EnvConfig:
             )
         if self.max_episode_steps is not None and self.max_episode_steps < 1:
             raise ConfigError(f"max_episode_steps must be >= 1 or None, got {self.max_episode_steps}")
+        if self.wings not in WING_LAYOUTS:
+            raise ConfigError(f"wings must be one of {WING_LAYOUTS}, got {self.wings!r}")
         if self.maneuvers is not None and self.gust_peak_m_s:
             raise ConfigError("gust_peak_m_s and maneuvers exclude each other: the maneuver family draws its own "
                               "gusts (maneuvers.gust_peak_max_m_s)")

@@ -45,6 +45,8 @@ STATE_NAMES = (
     "prev_action",  # 1, a_{t-1} in [0, 1]
 )
 """The paper's state s_t (SPEC §7), in order: the one definition of the observation layout."""
+DIFFERENTIAL_ACTION_NAMES = ("prev_action_left", "prev_action_right")
+"""a_{t-1} of the two wings (EnvConfig.wings = 'differential'), in place of prev_action, in [0, 1] each."""
 STATE_DIM = len(STATE_NAMES)
 GRAVITY_X = STATE_NAMES.index("gravity_b_x")
 PREV_ACTION = STATE_NAMES.index("prev_action")
@@ -52,9 +54,15 @@ TERMS = ("speed_at_b", "speed_decrease", "action_rate")
 """The reward terms, in the order of info["reward_terms"]."""
 
 
-def state_bounds(trajectory: TrajectoryConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(low, high) of s_t (12,): finite where the physics bounds it (gravity direction, the references,
-    the action), +-inf for the velocities and rates."""
+def state_names(wings: str = "symmetric") -> tuple[str, ...]:
+    """The state's layout for the action layout: STATE_NAMES, its last entry (a_{t-1}) one per wing when
+    'differential' (13 values: ..., prev_action_left, prev_action_right)."""
+    return STATE_NAMES if wings == "symmetric" else (*STATE_NAMES[:-1], *DIFFERENTIAL_ACTION_NAMES)
+
+
+def state_bounds(trajectory: TrajectoryConfig, wings: str = "symmetric") -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of s_t (12,), (13,) for two wings: finite where the physics bounds it (gravity direction,
+    the references, the action), +-inf for the velocities and rates."""
     lo = np.full(STATE_DIM, -np.inf, dtype=np.float32)
     hi = np.full(STATE_DIM, np.inf, dtype=np.float32)
     lo[GRAVITY_X : GRAVITY_X + 3], hi[GRAVITY_X : GRAVITY_X + 3] = -1.0, 1.0
@@ -64,11 +72,14 @@ def state_bounds(trajectory: TrajectoryConfig) -> tuple[np.ndarray, np.ndarray]:
     lo[i] = -math.tan(math.radians(trajectory.decel_pitch_deg))
     hi[i] = -math.tan(math.radians(trajectory.accel_pitch_deg))
     lo[PREV_ACTION], hi[PREV_ACTION] = 0.0, 1.0
+    if wings != "symmetric":  # the right wing's a_{t-1}, after the left one's
+        lo, hi = np.append(lo, np.float32(0.0)), np.append(hi, np.float32(1.0))
     return lo, hi
 
 
 def paper_state(fs: FlightState, model: FlightModel, prev_action: Tensor) -> Tensor:
-    """The paper's s_t of the current state, (N, 12) in STATE_NAMES order."""
+    """The paper's s_t of the current state, (N, 12) in STATE_NAMES order; prev_action (N,), or (N, 2) for two
+    wings: (N, 13), `state_names('differential')`."""
     v = fs.vehicle
     pitch_ref, _, _, force_ref = reference_at(model, fs.step, fs.dur_idx)
     return torch.cat((
@@ -77,7 +88,7 @@ def paper_state(fs: FlightState, model: FlightModel, prev_action: Tensor) -> Ten
         gravity_in_body(v.quat_wb),
         pitch_ref.unsqueeze(-1),
         force_ref.unsqueeze(-1),
-        prev_action.unsqueeze(-1),
+        prev_action.unsqueeze(-1) if prev_action.dim() == 1 else prev_action,
     ), dim=-1)
 
 
@@ -97,12 +108,20 @@ def sparse_terms(w: RewardConfig, u0, u1, accelerating, at_b, end, speed_at_b) -
 
 def reward_terms(w: RewardConfig, speed_before: Tensor, speed: Tensor, step_before: Tensor, ep: Episode,
                  end: Tensor, speed_at_b: Tensor, action: Tensor, prev_action: Tensor) -> dict[str, Tensor]:
-    """The three named terms of one step (module docstring), (N,) each; u = forward speed vel_w_x, m/s."""
+    """The three named terms of one step (module docstring), (N,) each; u = forward speed vel_w_x, m/s.
+    Two wings' actions (N, 2): the action rate takes the mean of the wings' changes, -0.275 (|da_L| + |da_R|) / 2,
+    so equal commands score as the one command of the paper (a symmetric schedule keeps its reward)."""
     form = dense_terms if w.form == "dense" else sparse_terms
     speed_at_b_term, decrease_term = form(w, speed_before, speed, step_before < ep.step_at_b,
                                           step_before + 1 == ep.step_at_b, end, speed_at_b)
     return {"speed_at_b": speed_at_b_term, "speed_decrease": decrease_term,
-            "action_rate": -w.action_rate * (action - prev_action).abs()}
+            "action_rate": -w.action_rate * _action_change(action, prev_action)}
+
+
+def _action_change(action: Tensor, prev_action: Tensor) -> Tensor:
+    """|a_t - a_{t-1}| (N,); its mean over the wings for (N, 2) actions."""
+    change = (action - prev_action).abs()
+    return change if change.dim() == 1 else change.mean(-1)
 
 
 def coef_scale_draw(cfg: EnvConfig, flight: FlightConfig, generator: torch.Generator, like: Tensor) -> Tensor:
@@ -117,7 +136,6 @@ def coef_scale_draw(cfg: EnvConfig, flight: FlightConfig, generator: torch.Gener
 class BrakeTask:
     """The paper's task (module docstring) for an `EnvConfig` without maneuvers."""
 
-    state_names = STATE_NAMES
     streams: tuple[str, ...] = ()
 
     def __init__(self, cfg: EnvConfig, flight: FlightConfig, *, model: FlightModel | None = None, device=None,
@@ -136,8 +154,13 @@ class BrakeTask:
         self._episode = Episode(ref_idx=ref_idx, step_at_b=self.model.step_at_b[ref_idx],
                                 end_step=self.model.num_steps[ref_idx], gust=gust, vehicle=None)
 
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """STATE_NAMES, with a_{t-1} one per wing for EnvConfig.wings = 'differential' (a subclass may set its own)."""
+        return state_names(self.cfg.wings)
+
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        return state_bounds(self.cfg.trajectory)
+        return state_bounds(self.cfg.trajectory, self.cfg.wings)
 
     def first_draw(self, num_envs: int, generators: dict[str, torch.Generator]) -> None:
         return None  # every episode of an env flies the same reference: nothing to draw but k_L, k_D

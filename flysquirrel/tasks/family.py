@@ -26,7 +26,7 @@ from flysquirrel.sim.flight import FlightModel, FlightState
 from flysquirrel.sim.params import VehicleParams
 from flysquirrel.sim.trajectory import reference_table
 from flysquirrel.tasks.base import Episode, uniform_blocks, where_fields
-from flysquirrel.tasks.brake import STATE_NAMES, paper_state, reward_terms, state_bounds
+from flysquirrel.tasks.brake import paper_state, reward_terms, state_bounds, state_names
 
 MANEUVER_NAMES = (
     "time_rel_b_s",  # s, t - t_B of the episode's reference (< 0 while accelerating)
@@ -87,7 +87,8 @@ class FamilyTask:
             raise ConfigError(f"the model has {len(self.model.times)} references, the maneuver family "
                               f"{len(self.family.references)}; build it with tasks.family.maneuver_model")
         self.observe_reference = self.family.observe_reference
-        self.state_names = (*STATE_NAMES, *MANEUVER_NAMES) if self.observe_reference else STATE_NAMES
+        names = state_names(cfg.wings)
+        self.state_names = (*names, *MANEUVER_NAMES) if self.observe_reference else names
         self.device, self.dtype = device, dtype
         kw = {"device": device, "dtype": dtype}
         times = self.model.times
@@ -98,7 +99,8 @@ class FamilyTask:
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """The paper's bounds over the family's pitch range, with the reference's entries when they are observed."""
         mc = self.family
-        lo, hi = state_bounds(dataclasses.replace(self.cfg.trajectory, decel_pitch_deg=mc.decel_pitch_range_deg[1]))
+        lo, hi = state_bounds(dataclasses.replace(self.cfg.trajectory, decel_pitch_deg=mc.decel_pitch_range_deg[1]),
+                              self.cfg.wings)
         if not self.observe_reference:
             return lo, hi
         extra_lo = np.array([-np.inf, mc.duration_range_s[0], math.radians(mc.decel_pitch_range_deg[0])], np.float32)
