@@ -203,3 +203,26 @@ def test_equal_commands_give_the_symmetric_model(dtype, atol):
         torch.testing.assert_close(getattr(two, name), getattr(sym, name), atol=atol, rtol=0, msg=name)
     torch.testing.assert_close(two.wing_opening, torch.stack((sym.wing_opening,) * 2, -1), atol=0, rtol=0)
     assert float(sym.vel_w[:, 0].abs().max()) > 1.0  # it flew
+
+
+@pytest.mark.slow
+def test_compiled_two_wing_step_equals_eager():
+    # float32, 8 envs, per-env servo rates (the (N, 1) servo columns), the wings commanded apart: the compiled
+    # step (one graph) and the eager one differ by float rounding only (measured 6e-7 over 300 steps)
+    flight = FlightConfig()
+    flight = dataclasses.replace(flight, servo=dataclasses.replace(flight.servo, wings="differential"))
+    model = FlightModel.build(flight, [2.0])
+    n = 8
+    fs0 = FlightState.initial(model, torch.zeros(n, dtype=torch.long))
+    vehicle = VehicleParams.scaled(model.dyn, torch.ones(n), torch.linspace(0.5, 2.0, n))
+    coef, wind = torch.ones(n, 2), torch.zeros(n, 3)
+    ends = []
+    for compile in (False, True):
+        step, fs = build_step_fn(model, compile=compile), fs0
+        for k in range(300):
+            cmd = torch.tensor([1.0 if k > 50 else 0.0, 0.3 if k > 80 else 0.0]).expand(n, 2)
+            fs, _, _ = step(fs, cmd, coef, wind, vehicle)
+        ends.append(fs.vehicle)
+    for name in ("pos_w", "vel_w", "quat_wb", "ang_vel_b", "wing_opening", "wing_cmd_queue"):
+        torch.testing.assert_close(getattr(ends[1], name), getattr(ends[0], name), atol=1e-5, rtol=0, msg=name)
+    assert float(ends[0].ang_vel_b[:, 0].abs().max()) > 1e-3  # the asymmetric wings did roll it
