@@ -6,7 +6,9 @@
 `import flysquirrel` registers the id (flysquirrel/__init__.py); `gymnasium.make("flysquirrel:FlySquirrel-v0")`
 imports the package itself first. Both classes are the package's envs (`env.FlySquirrelEnv`, `env.FlySquirrelVecEnv`)
 plus `render_mode="rgb_array"`; keyword arguments other than cfg, flight, seed and render_mode replace fields of
-the EnvConfig, e.g. `gymnasium.make("FlySquirrel-v0", durations_s=(2.3,), randomize_coefs=False)`.
+the EnvConfig, e.g. `gymnasium.make("FlySquirrel-v0", durations_s=(2.3,), randomize_coefs=False)`;
+`gymnasium.make("FlySquirrel-v0", wings="differential")` commands each wing (action Box of shape (2,); the side
+view draws each membrane at its own opening).
 
 The frames are `plots/env_frames.py`'s (the GIF's side view, drawn with Pillow; SideView, SideViewFrames).
 

@@ -8,6 +8,7 @@ the end), decreased_velocity = v_B - v_E (Table III), plus saturation, tracking 
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import zipfile
@@ -20,7 +21,7 @@ import torch
 from torch import Tensor
 
 from flysquirrel.config import EnvConfig, FlightConfig
-from flysquirrel.env import FlySquirrelVecEnv, dense_terms, sparse_terms
+from flysquirrel.env import FlySquirrelVecEnv, dense_terms, nonfinite_message, sparse_terms
 from flysquirrel.errors import ConfigError, DataError, SimulationError
 from flysquirrel.io import save_npz
 from flysquirrel.sim import multistep
@@ -228,7 +229,12 @@ def fly_episode(
     one step per call.
     """
     if fast and _fast_path_applies(env, wings, record, compiled_env_ok=compile):
-        return fly_open_loop(env, wings, seed=seed, record=record, steps_per_call=steps_per_call, compile=compile)
+        before = copy.deepcopy(env.state_dict())  # (the chunk may write the state in place)
+        try:
+            return fly_open_loop(env, wings, seed=seed, record=record, steps_per_call=steps_per_call,
+                                 compile=compile)
+        except SimulationError:  # a chunk sees the state only at its end: fly it again step by step, so the
+            env.load_state_dict(before)  # error names the first quantity that went non-finite, at its step
     obs, _ = env.reset(seed=seed)
     n = env.num_envs
     steps = int(env.model.num_steps[env.fs.dur_idx].max())
@@ -293,8 +299,8 @@ def _fast_path_applies(env, wings: WingController, record: bool, compiled_env_ok
     the autoreset episodes past an early end)."""
     if getattr(wings, "open_loop", None) is None or type(env) is not FlySquirrelVecEnv:
         return False
-    if type(env.task) is not BrakeTask or env._vehicle:
-        return False  # the chunk repeats the paper task's reward and flies the model's own vehicle parameters
+    if type(env.task) is not BrakeTask or env._vehicle or env.cfg.wings != "symmetric":
+        return False  # the chunk repeats the paper task's reward and one wing command on the model's own vehicle
     if not compiled_env_ok and getattr(env._step_fn, "__name__", "") == "compiled_step":
         return False  # FlySquirrelVecEnv(compile=True): its compiled step beats an eager chunk at large N
     if not record:
@@ -330,9 +336,7 @@ def fly_open_loop(env: FlySquirrelVecEnv, wings: WingController, *, seed: int | 
     def check(c: multistep.RolloutCarry) -> None:
         bad = multistep.nonfinite_envs(c)
         if bool(bad.any()):
-            ids = bad.nonzero().flatten().tolist()
-            raise SimulationError(f"non-finite state in env ids {ids[:20]} before step {int(c.fs.step.max())}; "
-                                  "check the config (gains, dt, substeps)")
+            raise SimulationError(nonfinite_message(c.fs, bad))
 
     logs: list[dict[str, Tensor]] = []
     carry = multistep.fly_chunks(chunk, carry, ol, spec, max_steps=steps, steps_per_call=steps_per_call,
