@@ -38,7 +38,9 @@ from torch import Tensor
 
 from flysquirrel import paper, tasks
 from flysquirrel.config import EnvConfig, FlightConfig, seeds
+from flysquirrel.config.task import flight_with_wings  # noqa: F401  (re-exported)
 from flysquirrel.errors import ConfigError, SimulationError
+from flysquirrel.sim.diagnostics import NONFINITE_FEEDS, nonfinite_message  # noqa: F401  (re-exported)
 from flysquirrel.sim.flight import FlightModel, FlightState, build_step_fn
 from flysquirrel.tasks.base import Task, where_fields
 from flysquirrel.tasks.brake import (  # noqa: F401  (the paper's layout and reward, re-exported)
@@ -53,17 +55,6 @@ from flysquirrel.tasks.brake import (  # noqa: F401  (the paper's layout and rew
 
 HISTORY = paper.HISTORY
 """The paper's default history (3 states). Read a run's own from `env.history` (its task) or the policy file."""
-
-
-def flight_with_wings(cfg: EnvConfig, flight: FlightConfig) -> FlightConfig:
-    """The flight config the env flies: its servo layout set from EnvConfig.wings (the one place an env user sets
-    it); a ConfigError where the flight config asks for two wings and the env for one."""
-    if flight.servo.wings == cfg.wings:
-        return flight
-    if flight.servo.wings != "symmetric":
-        raise ConfigError(f"flight.servo.wings={flight.servo.wings!r} but EnvConfig.wings={cfg.wings!r}; set "
-                          f"EnvConfig(wings={flight.servo.wings!r}) (the env's action layout sets the simulator's)")
-    return dataclasses.replace(flight, servo=dataclasses.replace(flight.servo, wings=cfg.wings))
 
 
 class FlySquirrelVecEnv(gym.vector.VectorEnv):
@@ -260,35 +251,6 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
 
     def _raise_nonfinite(self, bad: Tensor) -> None:
         raise SimulationError(nonfinite_message(self.fs, bad))
-
-
-NONFINITE_FEEDS = {
-    "pos_w": "vehicle.mass_kg, aero.*, sim.control_hz, sim.substeps",
-    "vel_w": "vehicle.mass_kg, vehicle.body_drag_cda_m2, aero.air_density_kg_m3, aero.area_factor, sim.substeps",
-    "quat_wb": "vehicle.inertia_kg_m2, control.*_gains, sim.control_hz, sim.substeps",
-    "ang_vel_b": "vehicle.inertia_kg_m2, control.*_gains, vehicle.arm_*_m, sim.control_hz, sim.substeps",
-    "thrust_n": "vehicle.thrust_max_n, vehicle.motor_tau_s, control.*_gains, sim.control_hz",
-    "wing_opening": "servo.rate_limit_deg_s, servo.delay_s",
-}
-"""The config fields that feed each state quantity (the message of a non-finite state names them)."""
-
-
-def nonfinite_message(fs: FlightState, bad: Tensor) -> str:
-    """One line: the first non-finite quantity of the first bad env, its step, the config fields that feed it."""
-    ids = bad.nonzero().flatten().tolist()
-    env, step = ids[0], int(fs.step[ids[0]])
-    quantity, feeds = "the observation", "the config (gains, sim.control_hz, sim.substeps)"
-    for part, state in (("vehicle", fs.vehicle), ("ctrl", fs.ctrl)):
-        for name, value in vars(state).items():
-            if isinstance(value, Tensor) and value.is_floating_point() and not bool(torch.isfinite(value[env]).all()):
-                quantity, feeds = f"{part}.{name}", NONFINITE_FEEDS.get(name, feeds)
-                break
-        else:
-            continue
-        break
-    more = f" and {len(ids) - 20} more" if len(ids) > 20 else ""
-    return (f"the simulation diverged: {quantity} is not finite in env {env} at control step {step} (non-finite "
-            f"env ids {ids[:20]}{more}); check the config fields that feed it ({feeds})")
 
 
 class FlySquirrelEnv(gym.Env):

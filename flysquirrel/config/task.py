@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Literal
 
 from flysquirrel import paper
-from flysquirrel.config.flight import WING_LAYOUTS, TrajectoryConfig
+from flysquirrel.config.flight import WING_LAYOUTS, FlightConfig, TrajectoryConfig
 from flysquirrel.config.ranges import RANGES, check_ranges
 from flysquirrel.errors import ConfigError
 
@@ -157,3 +158,14 @@ class EnvConfig:
             raise ConfigError("gust_peak_m_s and maneuvers exclude each other: the maneuver family draws its own "
                               "gusts (maneuvers.gust_peak_max_m_s)")
         check_ranges(self)
+
+
+def flight_with_wings(cfg: EnvConfig, flight: FlightConfig) -> FlightConfig:
+    """The flight config the env flies: its servo layout set from EnvConfig.wings (the one place an env user sets
+    it); a ConfigError where the flight config asks for two wings and the env for one."""
+    if flight.servo.wings == cfg.wings:
+        return flight
+    if flight.servo.wings != "symmetric":
+        raise ConfigError(f"flight.servo.wings={flight.servo.wings!r} but EnvConfig.wings={cfg.wings!r}; set "
+                          f"EnvConfig(wings={flight.servo.wings!r}) (the env's action layout sets the simulator's)")
+    return dataclasses.replace(flight, servo=dataclasses.replace(flight.servo, wings=cfg.wings))
