@@ -75,6 +75,9 @@ def _dynamics_params(
         wing_normal_coef_max=0.0,
         battery_sag_per_j=0.0,
         propulsive_efficiency=v.propulsive_efficiency,
+        rotor_inflow_model="axial",
+        rotor_descent_model="momentum",
+        vrs_depth=0.0,
     )
     unknown = set(overrides) - set(fields)
     if unknown:

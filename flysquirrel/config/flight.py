@@ -25,6 +25,17 @@ def _positive(name: str, value: float) -> None:
         raise ConfigError(f"{name} must be a positive finite number, got {value!r}; set a value > 0")
 
 
+def _choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ConfigError(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
+
+
+ROTOR_MODELS = ("given", "prop")
+"""VehicleConfig.rotor_model choices."""
+MIXERS = ("clip", "attitude-priority")
+"""ControlConfig.mixer choices (sim/control.py)."""
+
+
 @dataclass(frozen=True)
 class VehicleConfig:
     """Rigid body, motors and arms (paper Table I; SPEC §2 for what the paper omits)."""
@@ -79,6 +90,35 @@ class VehicleConfig:
     propulsive_efficiency: float = 0.5
     """Ideal induced power / electrical power (figure of merit 0.6-0.7 x motor+ESC 0.75-0.8), battery model only."""
 
+    # ---- issue 17: a consistent rotor, edgewise inflow, a bounded descent (sim/rotor.py). The defaults keep
+    # the model of the recorded results; `PLAUSIBLE_DRONE` (end of this module) holds the intended new ones.
+    rotor_model: Literal["given", "prop"] = "given"
+    """'given': thrust_max_n, rotor_speed_max_rad_s and torque_per_thrust_m are used as set. 'prop': all
+    three are derived from the prop and motor data below (sim/rotor.py, `FlightConfig` derives them: the values
+    given for these three fields are replaced), so that thrust, rotor speed and drag torque agree."""
+    prop_thrust_coef: float = 0.11
+    """Static thrust coefficient C_T of T = C_T rho n^2 D^4 (n rev/s, D = 2 rotor_radius_m); 4-5 in props
+    0.09-0.15 (UIUC propeller database, Brandt & Selig 2011). Used with rotor_model 'prop'."""
+    prop_torque_coef: float = 0.0095
+    """Static torque coefficient C_Q of Q = C_Q rho n^2 D^5 (= C_P / 2 pi; 4-5 in props C_P 0.04-0.08, UIUC).
+    Sets torque_per_thrust_m = C_Q D / C_T with rotor_model 'prop'."""
+    motor_kv_rpm_per_v: float = 3000.0
+    """Motor speed constant, rpm per volt (paper Table I: T-motor 2004 3000 KV)."""
+    battery_voltage_v: float = 14.8
+    """Battery voltage, V (paper Table I: 14.8 V 4S LiPo)."""
+    motor_loaded_speed_ratio: float = 0.77
+    """Full-throttle rotor speed under load / KV x voltage (winding I R drop, ESC, pack sag): 0.7-0.85 for
+    2004-class 3000 KV motors with 4 in props on 4S (hobby thrust tables: 31-36 k rpm of 44.4 k)."""
+    inflow_model: Literal["axial", "glauert"] = "axial"
+    """Rotor inflow (sim/rotor.py): 'axial' (momentum theory along the shaft, item 1) or 'glauert' (combined
+    edgewise inflow, item 3: translational lift)."""
+    descent_model: Literal["momentum", "bounded"] = "momentum"
+    """Rotor in descent (sim/rotor.py): 'momentum' continues the climb branch (thrust rises in descent, item 1)
+    or 'bounded' (no rise beyond the hover inflow, and a vortex-ring dip of depth vrs_depth, item 4)."""
+    vrs_depth: float = 0.15
+    """Fractional thrust loss at the peak of the vortex-ring dip (x = V_c / v_h = -1.45), descent_model
+    'bounded' only: small props at fixed rpm lose 10-30 % (Shetty & Selig 2011; Johnson 2005). 0 = cap only."""
+
     def __post_init__(self) -> None:
         _positive("vehicle.mass_kg", self.mass_kg)
         for axis, value in zip("xyz", self.inertia_kg_m2, strict=True):
@@ -102,6 +142,18 @@ class VehicleConfig:
             raise ConfigError(
                 f"vehicle.battery_sag_per_kj must be <= 1 /kJ (a few 1e-3 is physical), got {self.battery_sag_per_kj}"
             )
+        _choice("vehicle.rotor_model", self.rotor_model, ROTOR_MODELS)
+        _choice("vehicle.inflow_model", self.inflow_model, ("axial", "glauert"))
+        _choice("vehicle.descent_model", self.descent_model, ("momentum", "bounded"))
+        for name in ("prop_thrust_coef", "prop_torque_coef", "motor_kv_rpm_per_v", "battery_voltage_v"):
+            _positive(f"vehicle.{name}", getattr(self, name))
+        if not 0 < self.motor_loaded_speed_ratio <= 1:
+            raise ConfigError(
+                f"vehicle.motor_loaded_speed_ratio must be in (0, 1] (loaded / no-load speed), got "
+                f"{self.motor_loaded_speed_ratio!r}"
+            )
+        if not 0 <= self.vrs_depth < 1:
+            raise ConfigError(f"vehicle.vrs_depth must be in [0, 1) (a thrust fraction), got {self.vrs_depth!r}")
 
     @property
     def thrust_min_n(self) -> float:
@@ -314,7 +366,19 @@ class ControlConfig:
     tuned_phase_margin_deg: float = 45.0
     """Phase margin the 'tuned' design keeps, deg."""
 
+    # ---- issue 17: the mixer's saturation strategy and the roll/pitch bandwidth (defaults: the recorded model)
+    mixer: Literal["clip", "attitude-priority"] = "clip"
+    """Motor saturation (sim/control.py): 'clip' each motor to its range (the paper's Eq. 9), or
+    'attitude-priority' (keep the roll/pitch torque, shift or cut the collective, yaw first to go; PX4's
+    mixer, Betaflight's airmode)."""
+    gain_scale: float = 1.0
+    """Roll/pitch bandwidth scale k: (c1, c2, lambda) -> (k c1, k c2, k^2 lambda) for roll and pitch (the closed
+    loop's poles scale by about k); the paper gives no gains, so `flysquirrel calibrate --model v3` fits k."""
+
     def __post_init__(self) -> None:
+        _choice("control.mixer", self.mixer, MIXERS)
+        if not (0.1 <= self.gain_scale <= 10.0):
+            raise ConfigError(f"control.gain_scale must be in [0.1, 10], got {self.gain_scale!r}")
         if self.design not in ("paper", "tuned"):
             raise ConfigError(f"control.design must be 'paper' or 'tuned', got {self.design!r}")
         if not (10.0 <= self.tuned_phase_margin_deg <= 80.0):
@@ -409,6 +473,69 @@ class FlightConfig:
     aero: AeroConfig = field(default_factory=AeroConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+
+    def __post_init__(self) -> None:
+        v = self.vehicle
+        if v.rotor_model == "prop":  # derive the rotor triple from the prop data (sim/rotor.py)
+            object.__setattr__(self, "vehicle", dataclasses.replace(v, **prop_rotor_fields(v, self.aero)))
+
+
+def prop_rotor_fields(vehicle: VehicleConfig, aero: AeroConfig) -> dict[str, float]:
+    """thrust_max_n, rotor_speed_max_rad_s, torque_per_thrust_m of the prop and motor data (sim/rotor.py)."""
+    omega = loaded_rotor_speed_rad_s(kv_rpm_per_v=vehicle.motor_kv_rpm_per_v, voltage_v=vehicle.battery_voltage_v,
+                                     loaded_speed_ratio=vehicle.motor_loaded_speed_ratio)
+    return {
+        "thrust_max_n": prop_thrust_n(thrust_coef=vehicle.prop_thrust_coef, rotor_radius_m=vehicle.rotor_radius_m,
+                                      rotor_speed_rad_s=omega, air_density_kg_m3=aero.air_density_kg_m3),
+        "rotor_speed_max_rad_s": omega,
+        "torque_per_thrust_m": prop_torque_per_thrust_m(thrust_coef=vehicle.prop_thrust_coef,
+                                                        torque_coef=vehicle.prop_torque_coef,
+                                                        rotor_radius_m=vehicle.rotor_radius_m),
+    }
+
+
+# ---- a consistent rotor from prop data (issue 17; used by sim/rotor.py's 'prop' rotor model)
+
+
+def loaded_rotor_speed_rad_s(*, kv_rpm_per_v: float, voltage_v: float, loaded_speed_ratio: float) -> float:
+    """Omega_max = KV V r 2 pi / 60, rad/s: the rotor speed at full throttle under load.
+
+    KV: the motor's speed constant (rpm per volt, no load); V: the battery voltage; r: loaded speed /
+    no-load speed at full throttle (the winding's I R drop, the ESC and the pack's sag under load: 0.7-0.85
+    for 2004-class 3000 KV motors with 4 in props on 4S, hobby thrust tables: 31-36 k rpm of 44.4 k).
+    """
+    return kv_rpm_per_v * voltage_v * loaded_speed_ratio * 2.0 * math.pi / 60.0
+
+
+def prop_thrust_n(*, thrust_coef: float, rotor_radius_m: float, rotor_speed_rad_s: float,
+                  air_density_kg_m3: float) -> float:
+    """Static thrust T = C_T rho n^2 D^4, N (propeller convention: n = Omega / 2 pi rev/s, D = 2 R; UIUC
+    propeller database, Brandt & Selig 2011, AIAA 2011-1255). 4-5 in props: static C_T 0.09-0.15."""
+    n_rev_s = rotor_speed_rad_s / (2.0 * math.pi)
+    return thrust_coef * air_density_kg_m3 * n_rev_s**2 * (2.0 * rotor_radius_m) ** 4
+
+
+def prop_torque_per_thrust_m(*, thrust_coef: float, torque_coef: float, rotor_radius_m: float) -> float:
+    """ct = Q / T = C_Q D / C_T, m (Q = C_Q rho n^2 D^5; C_Q = C_P / 2 pi, static C_P 0.04-0.08 of 4-5 in props)."""
+    return torque_coef * 2.0 * rotor_radius_m / thrust_coef
+
+
+PLAUSIBLE_DRONE: dict[str, dict[str, object]] = {
+    "vehicle": {"rotor_model": "prop", "inflow_model": "glauert", "descent_model": "bounded"},
+    "control": {"mixer": "attitude-priority"},
+}
+"""Issue 17: the intended new defaults, in one place, not yet switched on (every recorded number is computed on
+`FlightConfig()`). `plausible_drone()` applies them; `flysquirrel calibrate --model v3` fits on top of them.
+Switching = moving these values into the field defaults above, with the v3 posterior mean for the fitted ones."""
+
+
+def plausible_drone(flight: FlightConfig | None = None) -> FlightConfig:
+    """`flight` (default FlightConfig()) with `PLAUSIBLE_DRONE`'s choices: prop-derived rotor, Glauert inflow,
+    bounded descent with the vortex-ring dip, attitude-priority mixer."""
+    flight = flight or FlightConfig()
+    return dataclasses.replace(flight, **{
+        section: dataclasses.replace(getattr(flight, section), **fields) for section, fields in PLAUSIBLE_DRONE.items()
+    })
 
 
 def to_dict(cfg: object) -> dict:

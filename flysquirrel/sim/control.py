@@ -21,6 +21,21 @@ With Euler rates standing in for body rates (the paper's small-angle model):
 (SPEC writes the pitch gyro term with the opposite sign convention for Omega; ours is stated here.)
 Substituting e2 = e1_dot + c1 e1 + lam chi shows the law is a PID on e1 with Kp = 1 + c1 c2 + lam,
 Kd = c1 + c2, Ki = c2 lam: closed loop s^3 + (c1 + c2) s^2 + (1 + c1 c2 + lam) s + c2 lam.
+`ControlConfig.gain_scale` k maps (c1, c2, lam) -> (k c1, k c2, k^2 lam) for roll and pitch: the loop's
+coefficients become k (c1 + c2), 1 + k^2 (c1 c2 + lam), k^3 c2 lam, i.e. its poles scale by k (up to the 1).
+
+Saturation (`ControlConfig.mixer`), F_raw = T^-1 U:
+- 'clip': each motor clipped to [f_min, f_max] (paper Eq. 9): in saturation the torque that is left is
+  whatever the clipping leaves.
+- 'attitude-priority' (PX4's control allocation, "airmode" of Betaflight / PX4): F = D_rp + c e + s D_y with
+  D_rp = T^-1 (0, U_roll, U_pitch, 0), D_y = T^-1 (0, 0, 0, U_yaw), e = T^-1 (1, 0, 0, 0) = 1/4 per motor:
+  1. roll/pitch first: if the spread max D_rp - min D_rp exceeds f_max - f_min, D_rp is scaled down to fit
+     (the torque direction kept);
+  2. the collective per motor c = U_F / 4 is moved, up or down, into [f_min - min D_rp, f_max - max D_rp],
+     the nearest value that keeps every motor in range (collective thrust is given up, not torque);
+  3. yaw last: s in [0, 1] the largest fraction of D_y that keeps every motor in range;
+  then a clip to [f_min, f_max] that only removes rounding. Requires a mixer whose collective column is
+  uniform (symmetric arms), checked in `ControlParams.from_config`.
 """
 
 from __future__ import annotations
@@ -32,6 +47,7 @@ import torch
 from torch import Tensor
 
 from flysquirrel.config import ControlConfig, VehicleConfig
+from flysquirrel.errors import ConfigError
 from flysquirrel.sim.margins import lag_compensation
 from flysquirrel.sim.params import _column
 from flysquirrel.sim.rotation import euler_from_quat_trig, euler_rates_trig, stack_last
@@ -105,6 +121,8 @@ class ControlParams:
     """Maximum thrust of one motor, N: a number, or a per-env (N,) tensor."""
     weight_n: float
     """m g, N."""
+    saturation: str = "clip"
+    """'clip' or 'attitude-priority' (module docstring, Saturation)."""
     lag_gain: float = 1.0
     """Motor-lag compensation (ControlConfig.design 'tuned', `sim.margins.lag_compensation`): the command sent
     is f + g (f_des - f), f the motors' thrust now, so a first-order lag tau answers in one control period as a
@@ -150,7 +168,15 @@ class ControlParams:
         """control_dt_s: the control period (the 'tuned' design accounts for its zero-order hold)."""
         mixer = mixer_matrix(vehicle)
         mixer_inv = torch.linalg.inv(mixer)
+        if control.mixer == "attitude-priority" and not torch.allclose(mixer_inv[:, 0], mixer_inv[:1, 0], atol=1e-12):
+            raise ConfigError(
+                "control.mixer 'attitude-priority' needs a uniform collective column of T^-1 (equal front and rear "
+                f"arms), got {mixer_inv[:, 0].tolist()}; use control.mixer 'clip' or symmetric arms"
+            )
+        k = control.gain_scale
+        scale = torch.tensor(((k, k, k * k), (k, k, k * k), (1.0, 1.0, 1.0)), dtype=torch.float64)  # yaw kept
         gains = torch.tensor((control.roll_gains, control.pitch_gains, control.yaw_gains), dtype=torch.float64)
+        gains = gains * scale
         lag_gain = 1.0
         if control.design == "tuned":
             lag_gain = lag_compensation(control, tau_s=vehicle.motor_tau_s, dt_s=control_dt_s).gain
@@ -164,6 +190,7 @@ class ControlParams:
             thrust_min_n=vehicle.thrust_min_n,
             thrust_max_n=vehicle.thrust_max_n,
             weight_n=vehicle.weight_n,
+            saturation=control.mixer,
             lag_gain=lag_gain,
         )
 
@@ -212,7 +239,8 @@ def collective_thrust(roll: Tensor, pitch: Tensor, *, params: ControlParams) -> 
     """U_F = m g / (cos phi cos theta) (vertical equilibrium, SPEC §5), (N,) N.
 
     The cosine product is floored at 0.05 and U_F clipped to [4 f_min, 4 f_max]: at +70 deg pitch
-    the demand (18.2 N) exceeds what four 4 N motors give, as the paper reports.
+    the demand m g / cos 70 deg = 6.229 / 0.342 = 18.2 N exceeds 4 f_max for f_max < 4.55 N per motor
+    (the default 2.643 N gives 10.6 N), so the paper's braking saturates the motors.
     """
     return _collective_from_tilt(torch.cos(roll) * torch.cos(pitch), params=params)
 
@@ -230,12 +258,35 @@ def _unclipped_thrust(collective_n: Tensor, torque: Tensor, params: ControlParam
 
 
 def mix(collective_n: Tensor, torque: Tensor, *, params: ControlParams) -> Tensor:
-    """Motor thrusts F = T^-1 U, each clipped to [f_min, f_max] (paper Eq. 9), (N, 4) N.
-
-    This per-motor clipping is the thrust saturation the paper studies.
-    """
+    """Motor thrusts F = T^-1 U within [f_min, f_max], (N, 4) N, by `params.saturation` (module docstring):
+    'clip' clips each motor (paper Eq. 9, the thrust saturation the paper studies); 'attitude-priority'
+    keeps roll/pitch torque, then collective, then yaw."""
+    if params.saturation == "attitude-priority":
+        return _attitude_priority(collective_n, torque, params)
     f = _unclipped_thrust(collective_n, torque, params)
     return torch.clamp(f, params._thrust_min_col, params._thrust_max_col)
+
+
+def _attitude_priority(collective_n: Tensor, torque: Tensor, params: ControlParams) -> Tensor:
+    """'attitude-priority' saturation (module docstring, steps 1-3): (N,), (N, 3) -> (N, 4) N."""
+    lo, hi = params._thrust_min_col, params._thrust_max_col  # numbers or (N, 1)
+    inv = params.mixer_inv  # (4, 4): columns e (collective), roll, pitch, yaw
+    roll, pitch, yaw = torque.unbind(-1)
+    d_rp = roll.unsqueeze(-1) * inv[:, 1] + pitch.unsqueeze(-1) * inv[:, 2]  # (N, 4) N
+    d_y = yaw.unsqueeze(-1) * inv[:, 3]  # (N, 4) N
+    # 1. the roll/pitch spread must fit into the motors' range
+    rp_max, rp_min = d_rp.amax(-1, keepdim=True), d_rp.amin(-1, keepdim=True)
+    spread = rp_max - rp_min
+    fit = torch.clamp((hi - lo) / spread.clamp_min(1e-12), max=1.0)  # (N, 1)
+    d_rp, rp_max, rp_min = d_rp * fit, rp_max * fit, rp_min * fit
+    # 2. collective per motor (e = 1/4 each): the demand moved into [lo - min d_rp, hi - max d_rp]
+    c = (collective_n.unsqueeze(-1) * inv[0, 0]).clamp(min=0.0)  # (N, 1) N per motor
+    c = torch.minimum(torch.maximum(c, lo - rp_min), hi - rp_max)
+    f = d_rp + c
+    # 3. yaw: the largest s in [0, 1] with lo <= f + s d_y <= hi for every motor
+    room = torch.where(d_y > 0, (hi - f) / d_y.clamp_min(1e-12), (lo - f) / d_y.clamp_max(-1e-12))
+    s = room.amin(-1, keepdim=True).clamp(0.0, 1.0)
+    return torch.clamp(f + s * d_y, lo, hi)
 
 
 def control_step(
@@ -271,7 +322,10 @@ def control_step(
     )
     collective = _collective_from_tilt(trig.cos_roll * trig.cos_pitch, params=params)
     f_raw = _unclipped_thrust(collective, torque, params)
-    thrust = torch.clamp(f_raw, params._thrust_min_col, params._thrust_max_col)
+    if params.saturation == "attitude-priority":  # chosen at construction: a constant branch when compiled
+        thrust = _attitude_priority(collective, torque, params)
+    else:
+        thrust = torch.clamp(f_raw, params._thrust_min_col, params._thrust_max_col)
     saturated = (f_raw.amin(-1) < params.thrust_min_n) | (f_raw.amax(-1) > params.thrust_max_n)  # any motor
     if params.lag_gain != 1.0:  # lead the lag towards the wanted thrust, within the motors' range
         thrust = torch.clamp(thrust_n + params.lag_gain * (thrust - thrust_n), params._thrust_min_col,

@@ -84,6 +84,10 @@ class DynamicsParams:
     battery_sag_per_j: float = 0.0  # fractional thrust loss per J drawn; 0 = off
     propulsive_efficiency: float = 0.5  # ideal induced power / electrical power (battery model)
     compile_substeps: bool = False  # torch.compile the integrator's substep alone (many substeps, small N)
+    # ---- rotor inflow and descent models (issue 17, sim/rotor.py items 3-4); defaults = the model before them
+    rotor_inflow_model: str = "axial"  # 'axial' (item 1) or 'glauert' (combined edgewise inflow, item 3)
+    rotor_descent_model: str = "momentum"  # 'momentum' (climb branch continued) or 'bounded' (cap + VRS dip)
+    vrs_depth: Scalar = 0.0  # fractional thrust loss at the vortex-ring dip's peak ('bounded' only)
 
     # ---- derived once in __post_init__ (not arguments): the step reads these, never the raw fields
     physics_dt_s: float = field(init=False)
@@ -94,6 +98,7 @@ class DynamicsParams:
     climb_ratio_per_speed: float = field(init=False, repr=False)  # sqrt(2 rho A): V / v_h = V sqrt(2 rho A / f)
     inflow_sigma_ratio: Scalar = field(init=False, repr=False)  # sigma' = sigma a / (4 lambda_h), number or (N, 1)
     rotor_drag_col: Scalar = field(init=False, repr=False)
+    vrs_depth_col: Scalar = field(init=False, repr=False)  # vrs_depth as a number or (N, 1)
     rotor_inflow_on: bool = field(init=False)
     wing_cd0_on: bool = field(init=False)
     rotor_drag_on: bool = field(init=False)
@@ -119,6 +124,12 @@ class DynamicsParams:
             raise ConfigError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
         if self.substeps < 1:
             raise ConfigError(f"substeps must be >= 1, got {self.substeps}")
+        from flysquirrel.sim.rotor import DESCENT_MODELS, INFLOW_MODELS
+
+        if self.rotor_inflow_model not in INFLOW_MODELS:
+            raise ConfigError(f"rotor_inflow_model must be one of {INFLOW_MODELS}, got {self.rotor_inflow_model!r}")
+        if self.rotor_descent_model not in DESCENT_MODELS:
+            raise ConfigError(f"rotor_descent_model must be one of {DESCENT_MODELS}, got {self.rotor_descent_model!r}")
         from flysquirrel.sim.integrators import HELD_STEPS, PERIOD_STEPS, SUBSTEPS  # (imports this module)
 
         h = self.control_dt_s / self.substeps
@@ -139,7 +150,10 @@ class DynamicsParams:
             "climb_ratio_per_speed": momentum_coef,
             "inflow_sigma_ratio": _column(self.rotor_sigma_a / (4.0 * lambda_h)),
             "rotor_drag_col": _column(self.rotor_drag_kg_rad),
-            "rotor_inflow_on": not _is_zero(self.rotor_sigma_a),
+            "vrs_depth_col": _column(self.vrs_depth),
+            # the inflow term: sigma a > 0, or a descent/inflow model beyond the axial momentum one
+            "rotor_inflow_on": not _is_zero(self.rotor_sigma_a) or self.rotor_descent_model != "momentum"
+            or self.rotor_inflow_model != "axial",
             "wing_cd0_on": not _is_zero(self.wing_cd0_per_area),
             "rotor_drag_on": not _is_zero(self.rotor_drag_kg_rad),
             "battery_on": self.battery_sag_per_j > 0,
@@ -215,6 +229,9 @@ class DynamicsParams:
             wing_normal_coef_max=aero.wing_normal_coef_max,
             battery_sag_per_j=v.battery_sag_per_kj / 1000.0,
             propulsive_efficiency=v.propulsive_efficiency,
+            rotor_inflow_model=v.inflow_model,
+            rotor_descent_model=v.descent_model,
+            vrs_depth=v.vrs_depth,
         )
 
 

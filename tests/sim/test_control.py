@@ -11,6 +11,7 @@ import scipy.linalg
 import torch
 
 from flysquirrel.config import ControlConfig, TrajectoryConfig, VehicleConfig
+from flysquirrel.errors import ConfigError
 from flysquirrel.sim.control import (
     ControllerState,
     ControlParams,
@@ -447,3 +448,95 @@ def test_tracks_the_pitch_reference_on_a_rigid_body():
     _, _, saturated_real = _fly_pitch_reference(base, 2.0)
     k_b, k_d = math.ceil(times.t_b * 240), math.floor(times.t_d * 240)
     assert saturated_real[k_b:k_d].any() and not saturated_real[: k_b - 30].any()
+
+
+# ---------------------------------------------------------------- saturation strategy (issue 17)
+
+
+def _torque_of(f: torch.Tensor) -> torch.Tensor:
+    """(U_F, U_roll, U_pitch, U_yaw) of motor thrusts (N, 4), by T."""
+    return (mixer_matrix(VEHICLE) @ f.T).T
+
+
+def test_attitude_priority_equals_clip_inside_the_range():
+    # hover with a small pitch torque: no motor leaves [0.2, 4] N, both strategies give T^-1 U
+    u_f = torch.tensor([WEIGHT], dtype=torch.float64)
+    torque = torch.tensor([[0.01, 0.05, 0.004]], dtype=torch.float64)
+    clip = mix(u_f, torque, params=params())
+    prio = mix(u_f, torque, params=params(mixer="attitude-priority"))
+    torch.testing.assert_close(prio, clip, atol=1e-12, rtol=0)
+
+
+def test_attitude_priority_gives_up_collective_not_pitch():
+    # U_F = 15 N (3.75 N per motor), U_pitch = 0.29 N m = 4 * 0.145 * 0.5: raw F = (4.25, 3.25, 3.25, 4.25) N.
+    u_f = torch.tensor([15.0], dtype=torch.float64)
+    torque = torch.tensor([[0.0, 0.29, 0.0]], dtype=torch.float64)
+    # clip: (4, 3.25, 3.25, 4): pitch 0.145 (4 + 4 - 3.25 - 3.25) = 0.2175 N m (25 % lost), collective 14.5 N
+    clip = mix(u_f, torque, params=params())
+    torch.testing.assert_close(clip, torch.tensor([[4.0, 3.25, 3.25, 4.0]], dtype=torch.float64), atol=1e-12, rtol=0)
+    # attitude priority: collective per motor moved down to 4 - 0.5 = 3.5: (4, 3, 3, 4), pitch 0.29 N m kept,
+    # collective 14 N
+    prio = mix(u_f, torque, params=params(mixer="attitude-priority"))
+    torch.testing.assert_close(prio, torch.tensor([[4.0, 3.0, 3.0, 4.0]], dtype=torch.float64), atol=1e-12, rtol=0)
+    torch.testing.assert_close(_torque_of(prio), torch.tensor([[14.0, 0.0, 0.29, 0.0]], dtype=torch.float64),
+                               atol=1e-12, rtol=0)
+
+
+def test_attitude_priority_scales_a_pitch_demand_beyond_the_range():
+    # U_pitch = 4 * 0.145 * 2.5 = 1.45 N m: spread 5 N > 4 - 0.2 = 3.8 N -> scaled by 3.8 / 5 = 0.76 to +-1.9 N;
+    # collective per motor: the only value in [0.2 + 1.9, 4 - 1.9] = 2.1 N: F = (4, 0.2, 0.2, 4),
+    # pitch 0.145 * 7.6 = 1.102 N m = 0.76 * 1.45
+    prio = mix(torch.tensor([WEIGHT], dtype=torch.float64), torch.tensor([[0.0, 1.45, 0.0]], dtype=torch.float64),
+               params=params(mixer="attitude-priority"))
+    torch.testing.assert_close(prio, torch.tensor([[4.0, 0.2, 0.2, 4.0]], dtype=torch.float64), atol=1e-12, rtol=0)
+    assert _torque_of(prio)[0, 2].item() == pytest.approx(0.76 * 1.45, abs=1e-12)
+    # at the bottom of the range the collective is raised (airmode): U_F = 0.4 N with +-0.5 N of pitch
+    low = mix(torch.tensor([0.4], dtype=torch.float64), torch.tensor([[0.0, 0.29, 0.0]], dtype=torch.float64),
+              params=params(mixer="attitude-priority"))
+    # per motor 0.1 N raised to 0.2 + 0.5 = 0.7: (1.2, 0.2, 0.2, 1.2)
+    torch.testing.assert_close(low, torch.tensor([[1.2, 0.2, 0.2, 1.2]], dtype=torch.float64), atol=1e-12, rtol=0)
+
+
+def test_attitude_priority_drops_yaw_first():
+    # U_F = 15 N, U_pitch = 4 * 0.145 * 0.25 = 0.145 N m, U_yaw = 4 * 0.016 * 0.5 = 0.032 N m:
+    # D_rp = (0.25, -0.25, -0.25, 0.25), D_y = (-0.5, 0.5, -0.5, 0.5); collective min(3.75, 4 - 0.25) = 3.75 ->
+    # f = (4, 3.5, 3.5, 4); motor 4 is at f_max with D_y > 0: s = 0, yaw given up: F = (4, 3.5, 3.5, 4).
+    u_f = torch.tensor([15.0], dtype=torch.float64)
+    torque = torch.tensor([[0.0, 0.145, 0.032]], dtype=torch.float64)
+    prio = mix(u_f, torque, params=params(mixer="attitude-priority"))
+    torch.testing.assert_close(prio, torch.tensor([[4.0, 3.5, 3.5, 4.0]], dtype=torch.float64), atol=1e-12, rtol=0)
+    assert _torque_of(prio)[0, 2].item() == pytest.approx(0.145, abs=1e-12)  # pitch kept
+    # clip: raw (3.5, 4.0, 3.0, 4.5) -> (3.5, 4, 3, 4): pitch 0.145 (3.5 - 4 - 3 + 4) = 0.0725, half of it
+    clip = mix(u_f, torque, params=params())
+    torch.testing.assert_close(clip, torch.tensor([[3.5, 4.0, 3.0, 4.0]], dtype=torch.float64), atol=1e-12, rtol=0)
+    # with room, yaw is partly kept: U_F = 12 N (3 per motor): f = (3.25, 2.75, 2.75, 3.25), motor 4 can rise
+    # 0.75 N: s = 0.75 / 0.5 clipped to 1 -> the full yaw: (2.75, 3.25, 2.25, 3.75)
+    prio = mix(torch.tensor([12.0], dtype=torch.float64), torque, params=params(mixer="attitude-priority"))
+    torch.testing.assert_close(prio, torch.tensor([[2.75, 3.25, 2.25, 3.75]], dtype=torch.float64), atol=1e-12, rtol=0)
+    # U_F = 13.6 N (3.4 per motor): f = (3.65, 3.15, 3.15, 3.65), s = (4 - 3.65) / 0.5 = 0.7: yaw 0.7 * 0.032
+    prio = mix(torch.tensor([13.6], dtype=torch.float64), torque, params=params(mixer="attitude-priority"))
+    torch.testing.assert_close(prio, torch.tensor([[3.3, 3.5, 2.8, 4.0]], dtype=torch.float64), atol=1e-12, rtol=0)
+    assert _torque_of(prio)[0, 3].item() == pytest.approx(0.7 * 0.032, abs=1e-12)
+
+
+def test_attitude_priority_per_env_limits_and_asymmetric_arms():
+    # per-env limits (N,) broadcast as in the calibration ensembles
+    p = dataclasses.replace(params(mixer="attitude-priority"),
+                            thrust_min_n=torch.tensor([0.2, 0.1], dtype=torch.float64),
+                            thrust_max_n=torch.tensor([4.0, 2.0], dtype=torch.float64))
+    f = mix(torch.tensor([15.0, 15.0], dtype=torch.float64), torch.tensor([[0.0, 0.29, 0.0]] * 2, dtype=torch.float64),
+            params=p)
+    # env 1: f_max 2 N: collective 2 - 0.5 = 1.5 -> (2, 1, 1, 2)
+    torch.testing.assert_close(f, torch.tensor([[4.0, 3.0, 3.0, 4.0], [2.0, 1.0, 1.0, 2.0]], dtype=torch.float64),
+                               atol=1e-12, rtol=0)
+    with pytest.raises(ConfigError, match="attitude-priority"):
+        ControlParams.from_config(VehicleConfig(thrust_max_n=4.0, arm_pitch_rear_m=0.12),
+                                  ControlConfig(mixer="attitude-priority"))
+
+
+def test_gain_scale_scales_roll_and_pitch_bandwidth():
+    # k = 0.7: (20, 20, 5) -> (14, 14, 2.45) for roll and pitch (the issue's pitch gains), yaw (8, 8, 1) kept
+    p = params(gain_scale=0.7)
+    torch.testing.assert_close(p.gains, torch.tensor([[14.0, 14.0, 2.45], [14.0, 14.0, 2.45], [8.0, 8.0, 1.0]],
+                                                     dtype=torch.float64), atol=1e-12, rtol=0)
+    torch.testing.assert_close(params(gain_scale=1.0).gains, params().gains, atol=0, rtol=0)
