@@ -35,8 +35,24 @@ class CalibrateArgs:
     """emcee moves: 'de' (differential evolution + snooker) or 'stretch'."""
     sigma_nominal_rel: float = 0.03
     """Measurement error of each nominal cell, as a fraction of the paper's value."""
-    sigma_gain_m_s: float = 0.02
-    """Measurement error of each wing gain (residual - nominal), m/s."""
+    sigma_gain_m_s: float | None = None
+    """Measurement error of each wing gain (residual - nominal), m/s; default: 0.02 (v2), 0.05 with --model v3
+    (battery sag and the unshared spread of two flights' means, docs/calibration.md)."""
+    model: str = "v2"
+    """'v2': the committed posterior's model (thrust, lag, drags, inflow, wing; opened fully at B). 'v3' (issue 17):
+    on `config.flight.plausible_drone()` of the flight flags (prop-derived rotor, Glauert inflow, bounded descent,
+    attitude-priority mixer), free prop C_T, lag, body C_d A, roll/pitch gain scale, vortex-ring depth, area factor,
+    and an opening delay and level per T (nuisance)."""
+    compare: bool = False
+    """Instead of the posterior: the log-evidence (dynesty) of v3 and its structural variants (gains fixed, mixer
+    clip, no VRS dip, CoG: vehicle), `experiments/calibration/compare.py`; writes compare.json and compare.md."""
+    nlive: int = 32
+    """--compare: dynesty live points per variant."""
+    variants: tuple[str, ...] = ()
+    """--compare: the variants to run (default: all)."""
+    chain_file: Path | None = None
+    """Write the production chain step by step to this HDF5 file (emcee's HDFBackend): a stopped long run keeps
+    its chain."""
     seed: int = 0
     """Seed of the Sobol' scrambling, the sampler and the thinning."""
     thin_to: int = 2000
@@ -117,6 +133,9 @@ def run(args: CalibrateArgs) -> int:
         return show(args.show, args.json)
     import torch
 
+    if args.compare:
+        return run_compare(args)
+
     from flysquirrel.experiments.calibrate import CalibrationConfig, Likelihood, run_calibration
     from flysquirrel.experiments.calibration.posterior import packaged_path
     from flysquirrel.experiments.calibration.report import update_docs
@@ -125,8 +144,25 @@ def run(args: CalibrateArgs) -> int:
               "compile": args.compile}
     if args.quick:
         budget |= QUICK
-    cfg = CalibrationConfig(**budget, move=args.move, seed=args.seed,
-                            likelihood=Likelihood(args.sigma_nominal_rel, args.sigma_gain_m_s))
+        if args.model == "v3":  # emcee needs 2 x the 12 parameters
+            budget["walkers"] = 24
+    from flysquirrel.experiments.calibration.likelihood import SIGMA_GAIN_V3_M_S
+
+    sigma_gain = args.sigma_gain_m_s if args.sigma_gain_m_s is not None else (
+        SIGMA_GAIN_V3_M_S if args.model == "v3" else Likelihood().sigma_gain_m_s)
+    cfg = CalibrationConfig(**budget, move=args.move, seed=args.seed, model=args.model,
+                            chain_file=None if args.chain_file is None else str(args.chain_file),
+                            likelihood=Likelihood(args.sigma_nominal_rel, sigma_gain))
+    flight = args.flight
+    if args.model == "v3":
+        from flysquirrel.config.flight import plausible_drone
+
+        flight = plausible_drone(flight)
+    if args.package and args.model != "v2":
+        from flysquirrel.errors import ConfigError
+
+        raise ConfigError("--package installs the defaults' source, a v2 posterior until the defaults switch "
+                          "(issue 17, item 6); drop --package with --model v3")
     refuse_existing(args.out, force=args.force, what="--out")
     if args.docs and not (args.docs_dir / "calibration.md").is_file():
         from flysquirrel.errors import ConfigError
@@ -136,7 +172,7 @@ def run(args: CalibrateArgs) -> int:
     torch.set_num_threads(1)  # batches of a few hundred drones: one thread is fastest on the 2-core CPU
     from flysquirrel.plots.calibration import plot_corner, plot_sensitivity
 
-    summary = run_calibration(args.flight, cfg, args.out, progress=_progress(sys.stderr.isatty() and not args.json),
+    summary = run_calibration(flight, cfg, args.out, progress=_progress(sys.stderr.isatty() and not args.json),
                               plots=(plot_corner, plot_sensitivity))
     if args.package:
         target = packaged_path()
@@ -154,6 +190,34 @@ def run(args: CalibrateArgs) -> int:
     else:
         print_summary(summary)
     print(f"written: {args.out}")
+    return 0
+
+
+def run_compare(args: CalibrateArgs) -> int:
+    """--compare: each variant's log-evidence into --out (compare.json rewritten after each, compare.md)."""
+    import torch
+
+    from flysquirrel.experiments.calibration.compare import VARIANTS, compare_variants, comparison_markdown
+    from flysquirrel.experiments.calibration.likelihood import SIGMA_GAIN_V3_M_S, Likelihood
+    from flysquirrel.io import write_json, write_text
+
+    names = args.variants or tuple(VARIANTS)
+    lik = Likelihood(args.sigma_nominal_rel, args.sigma_gain_m_s if args.sigma_gain_m_s is not None
+                     else SIGMA_GAIN_V3_M_S)
+    refuse_existing(args.out, force=args.force, what="--out")
+    torch.set_num_threads(1)
+    results: list[dict] = []
+
+    def done(r: dict) -> None:
+        results.append(r)
+        write_json(args.out / "compare.json", {"command": " ".join(sys.argv), "likelihood": {
+            "sigma_nominal_rel": lik.sigma_nominal_rel, "sigma_gain_m_s": lik.sigma_gain_m_s}, "results": results})
+        write_text(args.out / "compare.md", comparison_markdown(results, lik.targets, lik.sigmas))
+        say(f"{r['variant']}: log Z {r['logz']:.2f} +- {r['logz_err']:.2f}, {r['ncall']} calls, {r['wall_s']:.0f} s")
+
+    compare_variants(names, on_result=done, nlive=args.nlive, seed=args.seed, likelihood=lik, compile=args.compile,
+                     base=args.flight)
+    print((args.out / "compare.md").read_text())
     return 0
 
 

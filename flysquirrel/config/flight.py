@@ -119,6 +119,10 @@ class VehicleConfig:
     """Fractional thrust loss at the peak of the vortex-ring dip (x = V_c / v_h = -1.45), descent_model
     'bounded' only: small props at fixed rpm lose 10-30 % (Shetty & Selig 2011; Johnson 2005). 0 = cap only."""
 
+    wing_cog_reading: Literal["membrane", "vehicle"] = "membrane"
+    """How the paper's "27.6 mm CoG retreat" (wing_cog_shift_m) is read: 'membrane' (the membranes' own CoG moves
+    back 27.6 mm, the vehicle's by wing_mass / mass x 27.6 = 2.0 mm) or 'vehicle' (the vehicle's CoG moves 27.6 mm)."""
+
     def __post_init__(self) -> None:
         _positive("vehicle.mass_kg", self.mass_kg)
         for axis, value in zip("xyz", self.inertia_kg_m2, strict=True):
@@ -145,6 +149,7 @@ class VehicleConfig:
         _choice("vehicle.rotor_model", self.rotor_model, ROTOR_MODELS)
         _choice("vehicle.inflow_model", self.inflow_model, ("axial", "glauert"))
         _choice("vehicle.descent_model", self.descent_model, ("momentum", "bounded"))
+        _choice("vehicle.wing_cog_reading", self.wing_cog_reading, ("membrane", "vehicle"))
         for name in ("prop_thrust_coef", "prop_torque_coef", "motor_kv_rpm_per_v", "battery_voltage_v"):
             _positive(f"vehicle.{name}", getattr(self, name))
         if not 0 < self.motor_loaded_speed_ratio <= 1:

@@ -105,15 +105,15 @@ def run_calibration(flight: FlightConfig, cfg: CalibrationConfig, out: Path, *,
     burn = {} if run["burn_chain"] is None else {"burn_chain": run["burn_chain"], "burn_log_prob": run["burn_log_prob"]}
     save_npz(out / "posterior.npz", chain=run["chain"], log_prob=run["log_prob"], cells=run["blobs"],
              acceptance=run["acceptance"], tau=run["tau"], p0=run["p0"], design=run["design"],
-             design_cells=run["design_cells"], params=np.array(PARAMS), cell_names=np.array(CELLS), **burn)
+             design_cells=run["design_cells"], params=np.array(cfg.params), cell_names=np.array(CELLS), **burn)
     post = flat(run)
-    thinned = thin(post["theta"], post["cells"], post["log_prob"], cfg.thin_to, cfg.seed, prov)
+    thinned = thin(post["theta"], post["cells"], post["log_prob"], cfg.thin_to, cfg.seed, prov, cfg.params)
     thinned.save(out / "posterior_thin.npz")
     summary["thinned_samples"] = len(thinned.theta)
     write_json(out / "summary.json", summary)
     if plots is not None:
         plot_corner, plot_sensitivity = plots
-        plot_corner(thinned.theta, list(PARAMS), summary, out / "corner.png")
+        plot_corner(thinned.theta, list(cfg.params), summary, out / "corner.png")
         plot_sensitivity(summary, out / "sensitivity.png")
     write_text(out / "summary.md", run_markdown(summary))
     return summary

@@ -24,6 +24,11 @@ LABELS = {
     "vehicle.rotor_sigma_a": "sigma a [1/rad]",
     "aero.area_factor": "area factor",
     "aero.wing_cd0": "C_D0",
+    "vehicle.prop_thrust_coef": "C_T",
+    "control.gain_scale": "gain scale",
+    "vehicle.vrs_depth": "VRS depth",
+    **{f"schedule.delay_s_T{t}": f"delay T={t} [s]" for t in (2.0, 2.3, 2.6)},
+    **{f"schedule.level_T{t}": f"level T={t}" for t in (2.0, 2.3, 2.6)},
 }
 DISPLAY_SCALE = {"vehicle.motor_tau_s": 1e3, "vehicle.body_drag_cda_m2": 1e4, "vehicle.rotor_drag_kg_rad": 1e6}
 """Units of the figures (ms, cm², 1e-6 kg/rad): readable tick labels."""

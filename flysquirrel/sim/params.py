@@ -211,7 +211,8 @@ class DynamicsParams:
             motor_tau_s=v.motor_tau_s,
             body_drag_cda_m2=v.body_drag_cda_m2,
             air_density_kg_m3=aero.air_density_kg_m3,
-            cog_shift_m=-v.wing_mass_kg / v.mass_kg * v.wing_cog_shift_m,
+            # the paper's CoG retreat read as the membranes' (scaled by their mass share) or the vehicle's own
+            cog_shift_m=-(v.wing_mass_kg / v.mass_kg if v.wing_cog_reading == "membrane" else 1.0) * v.wing_cog_shift_m,
             wing_area_m2=t(table.area_m2 * aero.area_factor),
             wing_centroid_b=t(table.centroid_b_m),
             servo_delay_steps=0 if ideal_servo else round(cfg.servo.delay_s * cfg.sim.control_hz),

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from flysquirrel.errors import ConfigError
-from flysquirrel.experiments.calibration.model import CellModel
-from flysquirrel.experiments.calibration.prior import PRIORS, Prior, check_priors, log_prior
+from flysquirrel.experiments.calibration.model import MODEL_PARAMS, CellModel
+from flysquirrel.experiments.calibration.prior import MODEL_PRIORS, Prior, check_priors, log_prior
 from flysquirrel.paper import TABLE3_NOMINAL_M_S, TABLE3_RESIDUAL_M_S
 
 
@@ -29,7 +29,8 @@ class Likelihood:
     sigma_nominal_rel: float = 0.03
     """sigma of each nominal cell as a fraction of the paper's value (3 %: 0.080 / 0.113 / 0.144 m/s)."""
     sigma_gain_m_s: float = 0.02
-    """sigma of each wing gain, m/s: the smallest reported gain (0.042 m/s) is then a 2-sigma effect."""
+    """sigma of each wing gain, m/s: the smallest reported gain (0.042 m/s) is then a 2-sigma effect (v2).
+    v3 uses `SIGMA_GAIN_V3_M_S`, which adds the battery sag and the unshared spread of the two flights' means."""
 
     def __post_init__(self) -> None:
         if not self.sigma_nominal_rel > 0 or not self.sigma_gain_m_s > 0:
@@ -54,6 +55,14 @@ class Likelihood:
         return np.where(np.isfinite(out), out, -np.inf)
 
 
+SIGMA_GAIN_V3_M_S = 0.05
+"""v3's sigma of each wing gain, m/s (docs/calibration.md, "The gain cells' sigma"): the issue's floor. The
+battery-sag term S delta (S = d(v_B - v_E) / d(thrust fraction), delta = 0.02: two three-flight means 0.15 V
+apart) is 0.01 m/s on the plausible drone (S = 0.40-0.55 m/s, `cost.thrust_sensitivity`) and 0.08 m/s on the
+v2 drone (S ~ 3.8 m/s, saturated); the rest is the unshared part of two back-to-back means' flight-to-flight
+spread (the nominal cells' 3 %, correlated at rho: sqrt(2 (1 - rho)) 0.03 v = 0.036-0.064 m/s at rho = 0.9)."""
+
+
 class LogPosterior:
     """log p(theta | d) up to a constant, for a batch of parameter sets at once (emcee's vectorize=True).
 
@@ -61,8 +70,10 @@ class LogPosterior:
     which makes the posterior predictive of every cell free. Parameter sets outside the prior's support
     are not flown (their cells are NaN, their log-posterior -inf)."""
 
-    def __init__(self, cells: CellModel, likelihood: Likelihood = Likelihood(), priors: tuple[Prior, ...] = PRIORS):
-        check_priors(priors)
+    def __init__(self, cells: CellModel, likelihood: Likelihood = Likelihood(), priors: tuple[Prior, ...] | None = None):
+        if priors is None:  # the priors of the cell model's parameter set
+            priors = MODEL_PRIORS[next(k for k, v in MODEL_PARAMS.items() if v == cells.params)]
+        check_priors(priors, cells.params)
         self.cells, self.likelihood, self.priors = cells, likelihood, priors
         self.calls = 0
 

@@ -13,6 +13,14 @@ member's six numbers are a function of its parameters alone.
 
 v_B is the forward speed (world x) at the first step at or after t_B and v_E the speed at the end of
 the episode (phases 1-4 and the 0.5 s rest), exactly as `rollout.fly_episode` measures them.
+
+Two parameter sets (`MODEL_PARAMS`): 'v2' (`PARAMS`, the committed posterior) and 'v3' (`PARAMS_V3`, issue
+17): the prop's thrust coefficient instead of the thrust (f_max = C_T rho n^2 D^4 at the base config's
+loaded rotor speed, `config.flight.prop_thrust_n`), the roll/pitch gain scale, the vortex-ring depth, and
+the residual column's stand-in as an open-loop opening schedule per T: the opening drones command
+level L_T from t_B + delay_T on (`SCHEDULE_PARAMS`, nuisance parameters; delay 0 and level 1 is v2's
+"opened fully at B"). The command ramps over the one control step in which t_B + delay falls, so the
+cells are continuous in the delay.
 """
 
 from __future__ import annotations
@@ -25,6 +33,7 @@ import torch
 from torch import Tensor
 
 from flysquirrel.config import FlightConfig
+from flysquirrel.config.flight import prop_thrust_n
 from flysquirrel.errors import ConfigError
 from flysquirrel.paper import DURATIONS_S
 from flysquirrel.sim.flight import FlightModel, FlightState, build_step_fn
@@ -38,7 +47,21 @@ PARAMS = (
     "aero.area_factor",
     "aero.wing_cd0",
 )
-"""The calibrated fields of `FlightConfig`, as `section.field`, in the order of every parameter vector."""
+"""The calibrated fields of `FlightConfig` (v2), as `section.field`, in the order of every parameter vector."""
+SCHEDULE_PARAMS = tuple(f"schedule.delay_s_T{t}" for t in DURATIONS_S) + tuple(
+    f"schedule.level_T{t}" for t in DURATIONS_S)
+"""v3's opening schedule per duration: delay after t_B (s) and opening level (0-1); not config fields."""
+PARAMS_V3 = (
+    "vehicle.prop_thrust_coef",
+    "vehicle.motor_tau_s",
+    "vehicle.body_drag_cda_m2",
+    "control.gain_scale",
+    "vehicle.vrs_depth",
+    "aero.area_factor",
+) + SCHEDULE_PARAMS
+"""v3 (issue 17): the physical parameters, then the schedule's nuisance parameters."""
+MODEL_PARAMS = {"v2": PARAMS, "v3": PARAMS_V3}
+"""The parameter vector of each calibration model."""
 CELLS = tuple(f"nominal T={t}" for t in DURATIONS_S) + tuple(f"gain T={t}" for t in DURATIONS_S)
 """Names of the six cells, in the order of `simulate_cells`' columns."""
 DRONES_PER_MEMBER = 2 * len(DURATIONS_S)
@@ -49,66 +72,114 @@ def short_name(param: str) -> str:
     return param.split(".", 1)[1]
 
 
+_CONFIG_PARAMS = tuple(dict.fromkeys(p for p in PARAMS + PARAMS_V3 if not p.startswith("schedule.")))
+
+
 def apply_params(flight: FlightConfig, params: Mapping[str, float]) -> FlightConfig:
     """The flight config with the calibrated fields set from `params` ({'vehicle.thrust_max_n': 4.1, ...};
-    the short names 'thrust_max_n' work too). Unknown names raise ConfigError."""
+    the short names 'thrust_max_n' work too; v3's schedule entries are not config fields and are skipped).
+    Unknown names raise ConfigError."""
     sections: dict[str, dict[str, float]] = {}
     for name, value in params.items():
-        full = name if "." in name else next((p for p in PARAMS if short_name(p) == name), name)
+        full = name if "." in name else next((p for p in _CONFIG_PARAMS if short_name(p) == name), name)
+        if full in SCHEDULE_PARAMS:
+            continue
         section, _, field = full.partition(".")
-        if full not in PARAMS:
-            raise ConfigError(f"unknown calibrated parameter {name!r}; use one of {', '.join(PARAMS)}")
+        if full not in _CONFIG_PARAMS:
+            raise ConfigError(f"unknown calibrated parameter {name!r}; use one of {', '.join(_CONFIG_PARAMS)}")
         sections.setdefault(section, {})[field] = float(value)
     return dataclasses.replace(
         flight, **{s: dataclasses.replace(getattr(flight, s), **fields) for s, fields in sections.items()}
     )
 
 
-def ensemble_model(model: FlightModel, flight: FlightConfig, theta: np.ndarray, repeat: int) -> FlightModel:
-    """`model` (built from `flight`) with per-env parameters: env i gets row i // repeat of theta (P, len(PARAMS)).
+def ensemble_model(model: FlightModel, flight: FlightConfig, theta: np.ndarray, repeat: int,
+                   params: tuple[str, ...] = PARAMS) -> FlightModel:
+    """`model` (built from `flight`) with per-env parameters: env i gets row i // repeat of theta (P, len(params)).
 
     Only what the parameters change becomes per-env: thrust (the motors' ceiling and the controller's
-    clipping limits, f_min = ratio x f_max), motor lag, body C_d A, rotor drag k_H, inflow sigma a, and the
-    wing: the area factor as `wing_area_scale` = f / f_config on the effective-area table, the membrane's
-    C_D0 per effective area as C_D0 / f (dynamics: C_D0 A_geo = (C_D0 / f) A_eff). With `control.design`
-    'tuned' the controller's motor-lag compensation stays the one `model` was built with (designed for the
-    base config's tau, i.e. the identified lag), while each member's motors have their own tau: a controller
-    tuned for the nominal plant flying the perturbed ones."""
+    clipping limits, f_min = ratio x f_max; v3: from the prop's C_T at the base config's loaded rotor speed),
+    motor lag, body C_d A, rotor drag k_H, inflow sigma a, the vortex-ring depth, the roll/pitch gain scale,
+    and the wing: the area factor as `wing_area_scale` = f / f_config on the effective-area table, the
+    membrane's C_D0 per effective area as C_D0 / f (dynamics: C_D0 A_geo = (C_D0 / f) A_eff). v3's schedule
+    columns are not physics and are ignored here. With `control.design` 'tuned' the controller's motor-lag
+    compensation stays the one `model` was built with (designed for the base config's tau, i.e. the
+    identified lag), while each member's motors have their own tau: a controller tuned for the nominal plant
+    flying the perturbed ones."""
     theta = np.asarray(theta, dtype=np.float64)
-    if theta.ndim != 2 or theta.shape[1] != len(PARAMS):
-        raise ConfigError(f"theta must be (P, {len(PARAMS)}) in the order {PARAMS}, got shape {theta.shape}")
+    if theta.ndim != 2 or theta.shape[1] != len(params):
+        raise ConfigError(f"theta must be (P, {len(params)}) in the order {params}, got shape {theta.shape}")
     like = model.pitch_ref
 
     def col(name: str) -> np.ndarray:
-        return theta[:, PARAMS.index(name)]
+        return theta[:, params.index(name)]
 
     def per_env(values: np.ndarray) -> Tensor:
         return torch.as_tensor(values, dtype=torch.float64).repeat_interleave(repeat).to(like)
 
-    area_factor = col("aero.area_factor")
-    if flight.aero.area_factor <= 0:
-        raise ConfigError("the base flight config needs aero.area_factor > 0 (the effective-area table is scaled)")
-    if (area_factor <= 0).any():
-        raise ConfigError("aero.area_factor must be > 0 in every parameter set")
-    thrust = col("vehicle.thrust_max_n")
-    dyn = dataclasses.replace(
-        model.dyn,
-        thrust_max_n=per_env(thrust),
-        motor_tau_s=per_env(col("vehicle.motor_tau_s")),
-        body_drag_cda_m2=per_env(col("vehicle.body_drag_cda_m2")),
-        rotor_drag_kg_rad=per_env(col("vehicle.rotor_drag_kg_rad")),
-        rotor_sigma_a=per_env(col("vehicle.rotor_sigma_a")),
-        wing_area_scale=per_env(area_factor / flight.aero.area_factor),
-        wing_cd0_per_area=per_env(col("aero.wing_cd0") / area_factor),
-    )
-    ratio = flight.vehicle.thrust_min_ratio
-    ctrl = dataclasses.replace(model.ctrl, thrust_min_n=per_env(ratio * thrust), thrust_max_n=per_env(thrust))
-    return dataclasses.replace(model, dyn=dyn, ctrl=ctrl)
+    dyn: dict[str, Tensor] = {}
+    if "aero.area_factor" in params:
+        area_factor = col("aero.area_factor")
+        if flight.aero.area_factor <= 0:
+            raise ConfigError("the base flight config needs aero.area_factor > 0 (the effective-area table is scaled)")
+        if (area_factor <= 0).any():
+            raise ConfigError("aero.area_factor must be > 0 in every parameter set")
+        cd0 = col("aero.wing_cd0") if "aero.wing_cd0" in params else flight.aero.wing_cd0
+        dyn["wing_area_scale"] = per_env(area_factor / flight.aero.area_factor)
+        dyn["wing_cd0_per_area"] = per_env(cd0 / area_factor)
+    thrust = None
+    if "vehicle.thrust_max_n" in params:
+        thrust = col("vehicle.thrust_max_n")
+    elif "vehicle.prop_thrust_coef" in params:
+        v = flight.vehicle
+        if v.rotor_model != "prop":
+            raise ConfigError("vehicle.prop_thrust_coef is calibrated on a base config with vehicle.rotor_model "
+                              "'prop' (e.g. config.flight.plausible_drone())")
+        thrust = prop_thrust_n(thrust_coef=col("vehicle.prop_thrust_coef"), rotor_radius_m=v.rotor_radius_m,
+                               rotor_speed_rad_s=v.rotor_speed_max_rad_s,
+                               air_density_kg_m3=flight.aero.air_density_kg_m3)
+    if thrust is not None:
+        dyn["thrust_max_n"] = per_env(thrust)
+    for name, field in (("vehicle.motor_tau_s", "motor_tau_s"), ("vehicle.body_drag_cda_m2", "body_drag_cda_m2"),
+                        ("vehicle.rotor_drag_kg_rad", "rotor_drag_kg_rad"), ("vehicle.rotor_sigma_a", "rotor_sigma_a"),
+                        ("vehicle.vrs_depth", "vrs_depth")):
+        if name in params:
+            dyn[field] = per_env(col(name))
+    if "vehicle.vrs_depth" in params and flight.vehicle.descent_model != "bounded":
+        raise ConfigError("vehicle.vrs_depth is calibrated on a base config with vehicle.descent_model 'bounded'")
+    # the order of the fields replaced is the v2 order (thrust first): replace computes the same derived values
+    order = ("thrust_max_n", "motor_tau_s", "body_drag_cda_m2", "rotor_drag_kg_rad", "rotor_sigma_a",
+             "wing_area_scale", "wing_cd0_per_area", "vrs_depth")
+    out = dataclasses.replace(model, dyn=dataclasses.replace(model.dyn, **{k: dyn[k] for k in order if k in dyn}))
+    ctrl: dict[str, Tensor] = {}
+    if thrust is not None:
+        ratio = flight.vehicle.thrust_min_ratio
+        ctrl |= {"thrust_min_n": per_env(ratio * thrust), "thrust_max_n": per_env(thrust)}
+    if "control.gain_scale" in params:
+        ctrl["gains"] = _scaled_gains(flight, col("control.gain_scale"), repeat).to(like)
+    return dataclasses.replace(out, ctrl=dataclasses.replace(model.ctrl, **ctrl)) if ctrl else out
 
 
-def theta_of(flight: FlightConfig) -> np.ndarray:
-    """The calibrated fields of a flight config as a parameter vector (len(PARAMS),)."""
-    return np.array([getattr(getattr(flight, p.split(".")[0]), short_name(p)) for p in PARAMS], dtype=np.float64)
+def _scaled_gains(flight: FlightConfig, scale: np.ndarray, repeat: int) -> Tensor:
+    """(N, 3, 3) float64 gains with roll/pitch (c1, c2, lambda) x (k, k, k^2) (ControlConfig.gain_scale), per env."""
+    c = flight.control
+    base = torch.tensor((c.roll_gains, c.pitch_gains, c.yaw_gains), dtype=torch.float64)  # unscaled
+    k = torch.as_tensor(scale, dtype=torch.float64).repeat_interleave(repeat)  # (N,)
+    one = torch.ones_like(k)
+    row = torch.stack((k, k, k * k), dim=-1)  # (N, 3)
+    factor = torch.stack((row, row, torch.stack((one, one, one), dim=-1)), dim=1)  # (N, 3, 3)
+    return base * factor
+
+
+def theta_of(flight: FlightConfig, params: tuple[str, ...] = PARAMS) -> np.ndarray:
+    """The calibrated fields of a flight config as a parameter vector (len(params),); v3's schedule entries
+    get v2's behaviour (delay 0 s, level 1: opened fully at B)."""
+    def value(p: str) -> float:
+        if p.startswith("schedule."):
+            return 0.0 if ".delay_s_" in p else 1.0
+        return getattr(getattr(flight, p.split(".")[0]), short_name(p))
+
+    return np.array([value(p) for p in params], dtype=np.float64)
 
 
 class CellModel:
@@ -122,9 +193,12 @@ class CellModel:
     """
 
     def __init__(self, flight: FlightConfig = FlightConfig(), *, batch_members: int = 256,
-                 compile: bool = False) -> None:
+                 compile: bool = False, params: tuple[str, ...] = PARAMS) -> None:
         if batch_members < 1:
             raise ConfigError(f"batch_members must be >= 1, got {batch_members}")
+        if tuple(params) not in MODEL_PARAMS.values():
+            raise ConfigError(f"params must be one of the calibration models' sets {tuple(MODEL_PARAMS)}")
+        self.params = tuple(params)
         self.flight = flight
         self.dtype = getattr(torch, flight.sim.dtype)
         self.device = torch.device(flight.sim.device)
@@ -136,8 +210,9 @@ class CellModel:
         """Batches flown so far (each batch_members x 6 drones)."""
 
     def simulate(self, theta: np.ndarray) -> dict[str, np.ndarray]:
-        """{"cells": (P, 6), "v_B": (P, 6), "v_E": (P, 6)} in m/s for parameter sets theta (P, len(PARAMS));
-        v_B, v_E columns in the env order of the module docstring (3 folded, then 3 opened at B)."""
+        """{"cells": (P, 6), "v_B": (P, 6), "v_E": (P, 6)} in m/s for parameter sets theta (P, len(params));
+        v_B, v_E columns in the env order of the module docstring (3 folded, then 3 opened at B or by the
+        v3 schedule). The one evaluation entry point of the calibration."""
         theta = np.atleast_2d(np.asarray(theta, dtype=np.float64))
         b = self.batch_members
         parts = [self._batch(theta[i : i + b]) for i in range(0, len(theta), b)]
@@ -153,7 +228,8 @@ class CellModel:
         p = len(theta)
         if self.compile and p < self.batch_members:  # the compiled step has one batch size: pad
             theta = np.concatenate((theta, np.repeat(theta[-1:], self.batch_members - p, axis=0)))
-        model = ensemble_model(self.model, self.flight, theta, DRONES_PER_MEMBER)
+        model = ensemble_model(self.model, self.flight, theta, DRONES_PER_MEMBER, self.params)
+        schedule = self._schedule(theta, model) if self.params != PARAMS else None
         if self.compile:
             if self._compiled is None:
                 self._compiled = (model, build_step_fn(model, compile=True))
@@ -162,13 +238,30 @@ class CellModel:
             model, step_fn = self._compiled
         else:
             step_fn = build_step_fn(model)
-        v_b, v_e = _fly(model, step_fn, len(theta) * DRONES_PER_MEMBER, self.dtype, self.device)
+        v_b, v_e = _fly(model, step_fn, len(theta) * DRONES_PER_MEMBER, self.dtype, self.device, schedule)
         self.batches += 1
         return v_b.reshape(-1, DRONES_PER_MEMBER)[:p], v_e.reshape(-1, DRONES_PER_MEMBER)[:p]
 
+    def _schedule(self, theta: np.ndarray, model: FlightModel) -> tuple[Tensor, Tensor]:
+        """(opening step s_open (n,) in control steps, level (n,)) of every drone: t_B + delay_T for the opening
+        drones of member p, duration T (module docstring); the folded drones' entries are never used."""
+        d = len(DURATIONS_S)
+        k = self.params.index(SCHEDULE_PARAMS[0])
+        delay, level = theta[:, k : k + d], theta[:, k + d : k + 2 * d]  # (P, 3) each
+        # env order per member: 3 folded (zeros), 3 opening
+        zeros = np.zeros_like(delay)
+        delay_env = np.concatenate((zeros, delay), axis=1).reshape(-1)
+        level_env = np.concatenate((zeros, level), axis=1).reshape(-1)
+        like = model.pitch_ref
+        dur_idx = torch.arange(len(delay_env), device=like.device) % DRONES_PER_MEMBER % d
+        start = model.step_at_b[dur_idx].to(like.dtype) + torch.as_tensor(delay_env / model.dt_s).to(like)
+        return start, torch.as_tensor(level_env).to(like)
 
-def _fly(model: FlightModel, step_fn, n: int, dtype, device) -> tuple[np.ndarray, np.ndarray]:
-    """v_B, v_E (n,) of the module docstring's layout, as float64 numpy."""
+
+def _fly(model: FlightModel, step_fn, n: int, dtype, device,
+         schedule: tuple[Tensor, Tensor] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """v_B, v_E (n,) of the module docstring's layout, as float64 numpy. schedule: v3's (s_open, level) (n,)
+    each: the opening drones command level x clamp(k + 1 - s_open, 0, 1) at step k; None: 1 from t_B on."""
     d = len(DURATIONS_S)
     j = torch.arange(n, device=device) % DRONES_PER_MEMBER
     dur_idx = j % d
@@ -181,7 +274,11 @@ def _fly(model: FlightModel, step_fn, n: int, dtype, device) -> tuple[np.ndarray
     v_b = torch.zeros(n, device=device, dtype=dtype)
     v_e = torch.zeros(n, device=device, dtype=dtype)
     for _ in range(int(end_step.max())):
-        wing_cmd = ((fs.step >= step_at_b) & opens).to(dtype)  # 0 until t_B, then 1 for the opening drones
+        if schedule is None:
+            wing_cmd = ((fs.step >= step_at_b) & opens).to(dtype)  # 0 until t_B, then 1 for the opening drones
+        else:
+            ramp = ((fs.step + 1).to(dtype) - schedule[0]).clamp(0.0, 1.0)
+            wing_cmd = torch.where(opens, schedule[1] * ramp, torch.zeros_like(ramp))
         fs, _, _ = step_fn(fs, wing_cmd, coef_scale, wind_w)
         speed = fs.vehicle.vel_w[:, 0]
         v_b = torch.where(fs.step == step_at_b, speed, v_b)

@@ -18,7 +18,7 @@ import numpy as np
 
 from flysquirrel.config import FlightConfig
 from flysquirrel.errors import ConfigError, DataError
-from flysquirrel.experiments.calibration.model import PARAMS, apply_params, ensemble_model, theta_of
+from flysquirrel.experiments.calibration.model import MODEL_PARAMS, PARAMS, apply_params, ensemble_model, theta_of
 from flysquirrel.io import save_npz
 from flysquirrel.sim.flight import FlightModel
 
@@ -60,24 +60,26 @@ class Posterior:
             raise DataError(f"{path}: not a posterior file ({type(err).__name__}: {reason}); write one with "
                             "`flysquirrel calibrate --package` or point to a run's posterior_thin.npz") from None
         m = len(post.theta)
-        shapes_ok = (post.theta.ndim == 2 and post.theta.shape[1] == len(PARAMS) and post.cells.shape == (m, 6)
+        d = len(post.params)
+        shapes_ok = (post.theta.ndim == 2 and post.theta.shape[1] == d and post.cells.shape == (m, 6)
                      and post.log_prob.shape == (len(post.theta),) and np.isfinite(post.theta).all())
-        if not isinstance(post.provenance, dict) or post.provenance.get("schema") != SCHEMA or post.params != PARAMS:
+        known = post.params in MODEL_PARAMS.values()
+        if not isinstance(post.provenance, dict) or post.provenance.get("schema") != SCHEMA or not known:
             raise DataError(f"{path}: schema {post.provenance.get('schema')!r} with params {post.params}; expected "
-                            f"{SCHEMA} with {PARAMS}: rerun `flysquirrel calibrate --package`")
+                            f"{SCHEMA} with {PARAMS} (v2) or v3's: rerun `flysquirrel calibrate --package`")
         if not shapes_ok:
             raise DataError(f"{path}: theta {post.theta.shape}, cells {post.cells.shape}, log_prob "
-                            f"{post.log_prob.shape} do not fit (M, {len(PARAMS)}), (M, 6), (M,) with finite theta; "
+                            f"{post.log_prob.shape} do not fit (M, {d}), (M, 6), (M,) with finite theta; "
                             "rerun `flysquirrel calibrate`")
         return post
 
 
 def thin(theta: np.ndarray, cells: np.ndarray, log_prob: np.ndarray, k: int, seed: int,
-         provenance: dict) -> Posterior:
+         provenance: dict, params: tuple[str, ...] = PARAMS) -> Posterior:
     """k samples drawn without replacement (all of them if fewer), in their original order."""
     rng = np.random.default_rng(seed)
     idx = np.sort(rng.choice(len(theta), size=min(k, len(theta)), replace=False))
-    return Posterior(theta=theta[idx], cells=cells[idx], log_prob=log_prob[idx], params=PARAMS,
+    return Posterior(theta=theta[idx], cells=cells[idx], log_prob=log_prob[idx], params=params,
                      provenance={"schema": SCHEMA, **provenance})
 
 
@@ -99,5 +101,8 @@ def members_model(model: FlightModel, flight: FlightConfig, members: Sequence[Ma
     len(members) * episodes); fields a member leaves out keep flight's values."""
     if episodes < 1 or not members:
         raise ConfigError("members_model needs at least one member and episodes >= 1")
+    extra = {k for m in members for k in m} - set(PARAMS) - {p.split(".", 1)[1] for p in PARAMS}
+    if extra:  # v3's parameters are not per-env physics of this v2 ensemble yet (issue 17, item 6)
+        raise ConfigError(f"members_model takes v2's parameters {PARAMS}; got also {sorted(extra)}")
     theta = np.stack([theta_of(apply_params(flight, m)) for m in members])
     return ensemble_model(model, flight, theta, episodes)

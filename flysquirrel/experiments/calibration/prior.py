@@ -14,7 +14,7 @@ import numpy as np
 from scipy import stats
 
 from flysquirrel.errors import ConfigError
-from flysquirrel.experiments.calibration.model import PARAMS
+from flysquirrel.experiments.calibration.model import MODEL_PARAMS, PARAMS, PARAMS_V3
 
 
 @dataclass(frozen=True)
@@ -38,10 +38,11 @@ class Prior:
     """Why this range (one line; the full argument is in docs/calibration.md)."""
 
     def __post_init__(self) -> None:
-        if self.param not in PARAMS:
-            raise ConfigError(f"prior for unknown parameter {self.param!r}; use one of {PARAMS}")
-        if not 0 <= self.lower < self.upper:
-            raise ConfigError(f"prior {self.param}: need 0 <= lower < upper, got {self.lower}, {self.upper}")
+        if self.param not in PARAMS + PARAMS_V3:
+            raise ConfigError(f"prior for unknown parameter {self.param!r}; use one of {PARAMS + PARAMS_V3}")
+        if not self.lower < self.upper or (self.kind == "lognormal" and self.lower < 0):
+            raise ConfigError(f"prior {self.param}: need lower < upper (and 0 <= lower for a log-normal), got "
+                              f"{self.lower}, {self.upper}")
         if self.kind == "lognormal":
             if not (self.median > 0 and self.sigma_log > 0):
                 raise ConfigError(f"prior {self.param}: a log-normal needs median > 0 and sigma_log > 0")
@@ -111,10 +112,34 @@ PRIORS: tuple[Prior, ...] = (
 )
 """The default priors, one per entry of `PARAMS`, in its order."""
 
+_BY_NAME = {p.param: p for p in PRIORS}
+PRIORS_V3: tuple[Prior, ...] = (
+    Prior("vehicle.prop_thrust_coef", "lognormal", 0.05, 0.25, median=0.11, sigma_log=0.23, unit="",
+          source="static C_T of 4-5 in props 0.09-0.15 (UIUC), widened by the loaded speed ratio 0.7-0.85 "
+                 "(f ~ C_T r^2): f_max 3.2-6.8 N at 5-95 %"),
+    _BY_NAME["vehicle.motor_tau_s"],
+    _BY_NAME["vehicle.body_drag_cda_m2"],
+    Prior("control.gain_scale", "lognormal", 0.3, 3.0, median=1.0, sigma_log=0.35, unit="",
+          source="the paper gives no gains: this project's (20, 20, 5) within a factor 1.8 (5-95 %)"),
+    Prior("vehicle.vrs_depth", "uniform", 0.0, 0.3, unit="",
+          source="thrust loss at the vortex-ring peak, small props at fixed rpm: 0-30 % (Shetty & Selig 2011)"),
+    _BY_NAME["aero.area_factor"],
+    *(Prior(f"schedule.delay_s_T{t}", "uniform", -0.3, 0.3, unit="s",
+            source="the residual policy's opening time around t_B (the paper's Fig. 6: it opens near B)")
+      for t in (2.0, 2.3, 2.6)),
+    *(Prior(f"schedule.level_T{t}", "uniform", 0.2, 1.0, unit="",
+            source="the residual policy's opening level (the paper replays its learned sequence open loop)")
+      for t in (2.0, 2.3, 2.6)),
+)
+"""The v3 priors (issue 17), one per entry of `PARAMS_V3`, in its order."""
+MODEL_PRIORS = {"v2": PRIORS, "v3": PRIORS_V3}
 
-def check_priors(priors: tuple[Prior, ...]) -> None:
-    if tuple(p.param for p in priors) != PARAMS:
-        raise ConfigError(f"priors must be given for {PARAMS} in this order, got {tuple(p.param for p in priors)}")
+
+def check_priors(priors: tuple[Prior, ...], params: tuple[str, ...] | None = None) -> None:
+    """priors must name `params` (default: any calibration model's set) in its order."""
+    names = tuple(p.param for p in priors)
+    if names != params if params is not None else names not in MODEL_PARAMS.values():
+        raise ConfigError(f"priors must be given for {params or PARAMS} in this order, got {names}")
 
 
 def log_prior(theta: np.ndarray, priors: tuple[Prior, ...] = PRIORS) -> np.ndarray:

@@ -15,6 +15,9 @@
    are the sample.
 4. The autocorrelation time of the production chain (emcee's integrated estimate,
    `get_autocorr_time(quiet=True)`) and the acceptance fraction are reported as they are.
+5. `chain_file`: the production chain is written step by step to an HDF5 file (emcee's HDFBackend), so a
+   long run that is stopped leaves its chain on disk (read it with `emcee.backends.HDFBackend(path,
+   read_only=True)`).
 """
 
 from __future__ import annotations
@@ -31,8 +34,8 @@ from scipy import stats
 from flysquirrel.config import FlightConfig
 from flysquirrel.errors import ConfigError
 from flysquirrel.experiments.calibration.likelihood import Likelihood, LogPosterior
-from flysquirrel.experiments.calibration.model import CellModel
-from flysquirrel.experiments.calibration.prior import PRIORS, Prior
+from flysquirrel.experiments.calibration.model import MODEL_PARAMS, CellModel
+from flysquirrel.experiments.calibration.prior import MODEL_PRIORS, Prior
 from flysquirrel.experiments.calibration.sensitivity import sobol_design, sobol_indices
 
 MOVES = ("de", "stretch")
@@ -81,9 +84,19 @@ class CalibrationConfig:
     compile: bool = True
     """torch.compile the step once (~1 min, then ~3x faster); off for tiny runs and tests."""
     likelihood: Likelihood = Likelihood()
-    priors: tuple[Prior, ...] = PRIORS
+    priors: tuple[Prior, ...] | None = None
+    """The priors, one per parameter of `model` in its order; None: the model's (`prior.MODEL_PRIORS`)."""
+    model: str = "v2"
+    """Calibration model: 'v2' (the committed posterior, `model.PARAMS`) or 'v3' (issue 17, `model.PARAMS_V3`:
+    prop C_T, gain scale, vortex-ring depth, the opening schedule as nuisance; on `plausible_drone`)."""
+    chain_file: str | None = None
+    """HDF5 file the production chain is written to step by step (module docstring, 5); None: memory only."""
 
     def __post_init__(self) -> None:
+        if self.model not in MODEL_PARAMS:
+            raise ConfigError(f"--model must be one of {tuple(MODEL_PARAMS)}, got {self.model!r}")
+        if self.priors is None:
+            object.__setattr__(self, "priors", MODEL_PRIORS[self.model])
         d = len(self.priors)
         if self.walkers < 2 * d or self.walkers % 2:
             raise ConfigError(f"--walkers must be even and >= {2 * d} (2 x the parameters), got {self.walkers}")
@@ -97,6 +110,10 @@ class CalibrationConfig:
             raise ConfigError(f"--move must be one of {MOVES}, got {self.move!r}")
         if self.thin_to < 1:
             raise ConfigError(f"--thin-to must be >= 1, got {self.thin_to}")
+
+    @property
+    def params(self) -> tuple[str, ...]:
+        return MODEL_PARAMS[self.model]
 
     @property
     def burn(self) -> int:
@@ -124,7 +141,7 @@ def run_sampler(flight: FlightConfig, cfg: CalibrationConfig, *, progress: Progr
     # compiled: one batch size, the half-ensemble's; eager: batches as large as the design allows (per-op
     # overhead dominates below a few thousand drones, so fewer, larger batches are faster)
     cells = CellModel(flight, batch_members=cfg.walkers // 2 if cfg.compile else max(cfg.walkers // 2, 512),
-                      compile=cfg.compile)
+                      compile=cfg.compile, params=cfg.params)
     post = LogPosterior(cells, cfg.likelihood, cfg.priors)
 
     # 1. Sobol' design over the prior, in batches of walkers / 2 members (the compiled batch size)
@@ -169,6 +186,11 @@ def run_sampler(flight: FlightConfig, cfg: CalibrationConfig, *, progress: Progr
         restarted += n
         sampler.reset()
     burn = {"chain": np.concatenate(chains), "log_prob": np.concatenate(log_probs)} if chains else {}
+    if cfg.chain_file is not None:  # the production chain on disk, step by step (module docstring, 5)
+        backend = emcee.backends.HDFBackend(cfg.chain_file, name="mcmc")
+        backend.reset(cfg.walkers, len(cfg.priors))
+        sampler = emcee.EnsembleSampler(cfg.walkers, len(cfg.priors), post, vectorize=True, moves=_moves(cfg.move),
+                                        backend=backend)
     state = advance(state, cfg.steps - cfg.burn, "mcmc", check=not halves)
     t_end = time.perf_counter()
     with warnings.catch_warnings():

@@ -18,7 +18,7 @@ import warnings
 
 import numpy as np
 
-from flysquirrel.experiments.calibration.model import CELLS, PARAMS, CellModel
+from flysquirrel.experiments.calibration.model import CELLS, CellModel
 from flysquirrel.experiments.calibration.prior import PRIORS, Prior, from_unit
 
 WINSOR_Q = (0.01, 0.99)
@@ -28,7 +28,7 @@ def sobol_design(n_base: int, seed: int, priors: tuple[Prior, ...] = PRIORS) -> 
     """SALib's problem and the Saltelli design mapped to the priors, (n_base (D + 2), D)."""
     from SALib.sample import sobol as sobol_sample
 
-    problem = {"num_vars": len(priors), "names": list(PARAMS), "bounds": [[0.0, 1.0]] * len(priors)}
+    problem = {"num_vars": len(priors), "names": [p.param for p in priors], "bounds": [[0.0, 1.0]] * len(priors)}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # SALib warns for n_base not a power of 2; the CLI checks that
         unit = sobol_sample.sample(problem, n_base, calc_second_order=False, scramble=True, seed=seed)
@@ -54,7 +54,7 @@ def sobol_indices(problem: dict, cells: np.ndarray, seed: int) -> dict:
         for key in ("S1", "S1_conf", "ST", "ST_conf"):
             out[key].append(np.asarray(res[key], dtype=np.float64).tolist())
         out["winsorized"].append(changed)
-    out["cells"], out["params"] = list(CELLS), list(PARAMS)
+    out["cells"], out["params"] = list(CELLS), list(problem["names"])
     return out
 
 
@@ -75,4 +75,4 @@ def local_sensitivity(model: CellModel, center: np.ndarray, posterior_std: np.nd
     slopes = local_slopes(model, center, 0.1 * posterior_std)
     scaled = np.abs(slopes) * prior_std[None, :] / sigmas[:, None]
     return {"center": center.tolist(), "slopes": slopes.tolist(), "sigmas_per_prior_std": scaled.tolist(),
-            "cells": list(CELLS), "params": list(PARAMS)}
+            "cells": list(CELLS), "params": list(model.params)}

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from flysquirrel.experiments.calibration.model import CELLS, PARAMS, CellModel, short_name
+from flysquirrel.experiments.calibration.model import CELLS, CellModel, short_name
 from flysquirrel.experiments.calibration.prior import Prior, prior_table
 from flysquirrel.experiments.calibration.sensitivity import local_sensitivity
 
@@ -108,6 +108,7 @@ def summarize(run: dict, cfg, model: CellModel) -> dict:
     """The summary dict of a run (`sampler.run_sampler`'s output); flies the posterior mean and the local
     sensitivities in one more batch."""
     priors, lik = cfg.priors, cfg.likelihood
+    params_names = model.params
     post = flat(run)
     theta, lp = post["theta"], post["log_prob"]
     params = parameter_rows(theta, priors)
@@ -123,22 +124,22 @@ def summarize(run: dict, cfg, model: CellModel) -> dict:
     nominal_ok = all(abs(c["error_at_mean_pct"]) <= WITHIN_PCT for c in cells[:3])
     return {
         "params": params,
-        "correlations": {"params": list(PARAMS), "matrix": correlations(theta, priors)},
-        "mean": dict(zip(PARAMS, mean.tolist(), strict=True)),
-        "map": dict(zip(PARAMS, theta[best].tolist(), strict=True)),
+        "correlations": {"params": list(params_names), "matrix": correlations(theta, priors)},
+        "mean": dict(zip(params_names, mean.tolist(), strict=True)),
+        "map": dict(zip(params_names, theta[best].tolist(), strict=True)),
         "log_prob_at_map": float(lp[best]),
         "cells": cells,
         "nominal_within_5pct_at_mean": nominal_ok,
         "likelihood": {"sigma_nominal_rel": lik.sigma_nominal_rel, "sigma_gain_m_s": lik.sigma_gain_m_s,
                        "targets": lik.targets.tolist(), "sigmas": lik.sigmas.tolist()},
         "sampler": {
-            "walkers": cfg.walkers, "steps": cfg.steps, "burn": cfg.burn, "production_steps": kept,
+            "model": cfg.model, "walkers": cfg.walkers, "steps": cfg.steps, "burn": cfg.burn, "production_steps": kept,
             "restarted_after_burn_in": run["restarted"], "move": cfg.move, "seed": cfg.seed,
             "samples": int(len(theta)),
             "acceptance_mean": float(np.mean(run["acceptance"])),
             "acceptance_min": float(np.min(run["acceptance"])),
             "acceptance_max": float(np.max(run["acceptance"])),
-            "autocorr_time_steps": dict(zip(PARAMS, tau.tolist(), strict=True)),
+            "autocorr_time_steps": dict(zip(params_names, tau.tolist(), strict=True)),
             "autocorr_time_max": tau_max,
             "kept_steps_per_tau": kept / tau_max if tau_max > 0 else None,
             "effective_samples": cfg.walkers * kept / tau_max if tau_max > 0 else None,
