@@ -169,7 +169,8 @@ def log_evidence(name: str, *, nlive: int = 64, dlogz: float = 0.5, queue_size: 
                                rotor_radius_m=v.rotor_radius_m, rotor_speed_rad_s=v.rotor_speed_max_rad_s,
                                air_density_kg_m3=flight.aero.air_density_kg_m3)
     return {
-        "variant": name, "thrust_max_n_at_map": float(thrust_map), "logz": float(res.logz[-1]), "logz_err": float(res.logzerr[-1]),
+        "variant": name, "thrust_max_n_at_map": float(thrust_map),
+        "logz": float(res.logz[-1]), "logz_err": float(res.logzerr[-1]),
         "free": [PARAMS_V3[k] for k in free], "fixed": fixed, "nlive": nlive, "dlogz": dlogz,
         "ncall": int(np.sum(res.ncall)), "batches": pool.batches, "wall_s": time.perf_counter() - t0,
         "logl_max": float(res.logl[best]), "map": dict(zip(PARAMS_V3, theta_map.tolist(), strict=True)),
@@ -179,8 +180,8 @@ def log_evidence(name: str, *, nlive: int = 64, dlogz: float = 0.5, queue_size: 
     }
 
 
-def compare_variants(names: tuple[str, ...] = tuple(VARIANTS), *, on_result: Callable[[dict], None] | None = None,
-                     **kwargs) -> list[dict]:
+def compare_variants(names: tuple[str, ...] = tuple(VARIANTS), *,
+                     on_result: Callable[[dict], None] | None = None, **kwargs) -> list[dict]:
     """`log_evidence` of each variant, one CellModel (one compilation) per distinct flight config; on_result(r)
     after each (to write results as they come)."""
     models: dict[FlightConfig, CellModel] = {}

@@ -70,7 +70,8 @@ class LogPosterior:
     which makes the posterior predictive of every cell free. Parameter sets outside the prior's support
     are not flown (their cells are NaN, their log-posterior -inf)."""
 
-    def __init__(self, cells: CellModel, likelihood: Likelihood = Likelihood(), priors: tuple[Prior, ...] | None = None):
+    def __init__(self, cells: CellModel, likelihood: Likelihood = Likelihood(),
+                 priors: tuple[Prior, ...] | None = None):
         if priors is None:  # the priors of the cell model's parameter set
             priors = MODEL_PRIORS[next(k for k, v in MODEL_PARAMS.items() if v == cells.params)]
         check_priors(priors, cells.params)
