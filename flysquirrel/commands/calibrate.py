@@ -158,11 +158,11 @@ def run(args: CalibrateArgs) -> int:
         from flysquirrel.config.flight import plausible_drone
 
         flight = plausible_drone(flight)
-    if args.package and args.model != "v2":
+    if (args.package or args.docs) and args.model != "v2":
         from flysquirrel.errors import ConfigError
 
-        raise ConfigError("--package installs the defaults' source, a v2 posterior until the defaults switch "
-                          "(issue 17, item 6); drop --package with --model v3")
+        raise ConfigError("--package and --docs write the defaults' source and its record, v2's until the defaults "
+                          "switch (issue 17, item 6); drop them with --model v3")
     refuse_existing(args.out, force=args.force, what="--out")
     if args.docs and not (args.docs_dir / "calibration.md").is_file():
         from flysquirrel.errors import ConfigError

@@ -101,3 +101,25 @@ def test_batch_pool_evidence_of_a_gaussian():
     res = sampler.results
     assert abs(res.logz[-1]) < 3 * res.logzerr[-1] + 0.05
     assert pool.calls == sum(seen) and max(seen) > 1 and pool.batches < pool.calls  # batched
+
+
+def test_calibrate_cli_v3_quick_with_chain_file(tmp_path, capsys):
+    import json
+
+    import emcee
+
+    from flysquirrel.cli import main
+
+    out, chain = tmp_path / "run", tmp_path / "chain.h5"
+    # --quick with --model v3: 24 walkers (2 x 12) x 2 steps, 28 Sobol' sets (2 x 14), eager; control at 120 Hz
+    argv = ["calibrate", "--model", "v3", "--quick", "--out", str(out), "--chain-file", str(chain),
+            "--sim.control-hz", "120", "--json"]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out.split("\nwritten:")[0])
+    assert [r["param"] for r in summary["params"]] == list(PARAMS_V3)
+    assert summary["sampler"]["model"] == "v3" and summary["sampler"]["samples"] == 24 * 2
+    assert summary["likelihood"]["sigma_gain_m_s"] == 0.05
+    assert emcee.backends.HDFBackend(str(chain), name="mcmc", read_only=True).get_chain().shape == (2, 24, 12)
+    # v3 may not overwrite the defaults' source or its record yet (issue 17, item 6)
+    assert main(["calibrate", "--model", "v3", "--quick", "--out", str(tmp_path / "r2"), "--package"]) == 2
+    assert "item 6" in capsys.readouterr().err
