@@ -120,6 +120,8 @@ def test_calibrate_cli_v3_quick_with_chain_file(tmp_path, capsys):
     assert summary["sampler"]["model"] == "v3" and summary["sampler"]["samples"] == 24 * 2
     assert summary["likelihood"]["sigma_gain_m_s"] == 0.05
     assert emcee.backends.HDFBackend(str(chain), name="mcmc", read_only=True).get_chain().shape == (2, 24, 12)
+    assert main(["calibrate", "--show", str(out / "posterior_thin.npz")]) == 0  # a v3 posterior file loads
+    assert "control.gain_scale" in capsys.readouterr().out
     # v3 may not overwrite the defaults' source or its record yet (issue 17, item 6)
     assert main(["calibrate", "--model", "v3", "--quick", "--out", str(tmp_path / "r2"), "--package"]) == 2
     assert "item 6" in capsys.readouterr().err
