@@ -215,8 +215,13 @@ def run_compare(args: CalibrateArgs) -> int:
         write_text(args.out / "compare.md", comparison_markdown(results, lik.targets, lik.sigmas))
         say(f"{r['variant']}: log Z {r['logz']:.2f} +- {r['logz_err']:.2f}, {r['ncall']} calls, {r['wall_s']:.0f} s")
 
+    t0 = time.perf_counter()
+
+    def progress(batches: int, calls: int) -> None:
+        say(f"[{time.perf_counter() - t0:6.0f} s] {batches} batches, {calls} likelihood calls")
+
     compare_variants(names, on_result=done, nlive=args.nlive, seed=args.seed, likelihood=lik, compile=args.compile,
-                     base=args.flight)
+                     base=args.flight, progress=progress)
     print((args.out / "compare.md").read_text())
     return 0
 

@@ -9,7 +9,10 @@ Each variant is v3 (`model.PARAMS_V3` on `config.flight.plausible_drone`) with o
     CoG: vehicle    vehicle.wing_cog_reading 'vehicle' (the paper's 27.6 mm is the vehicle's CoG retreat)
 
 log Z = log int L(theta) p(theta) dtheta by nested sampling (dynesty's static sampler, multi-ellipsoid bounds,
-uniform sampling in them; Skilling 2006, Speagle 2020). The likelihood and priors are v3's (`likelihood.py`,
+random walks of `walks` steps from a live point, 'rwalk'; Skilling 2006, Speagle 2020). Random walks cost a
+fixed number of calls per new point, all proposals of a queue walk in lockstep and every batch is full;
+uniform sampling in the ellipsoids ('unif') stalls in 11-12 dimensions (a first run: no variant done in 32 min).
+The likelihood and priors are v3's (`likelihood.py`,
 `prior.PRIORS_V3`); a fixed parameter leaves the integral (its prior is a point). Differences of log Z are the
 log Bayes factors (Kass & Raftery 1995, on 2 d log Z): below 1 "not worth more than a bare mention", 1-3
 positive, 3-5 strong, above 5 very strong.
@@ -62,8 +65,10 @@ class BatchPool:
     thread and, each time all of them are blocked or done, evaluates the blocked points in one call of
     `evaluate(points (P, D)) -> log L (P,)`."""
 
-    def __init__(self, evaluate: Callable[[np.ndarray], np.ndarray]) -> None:
+    def __init__(self, evaluate: Callable[[np.ndarray], np.ndarray],
+                 progress: Callable[[int, int], None] | None = None) -> None:
         self.evaluate = evaluate
+        self.progress = progress  # progress(batches, calls) after every 50th batch
         self._cv = threading.Condition()
         self._pending: dict[int, np.ndarray] = {}
         self._results: dict[int, float] = {}
@@ -108,6 +113,8 @@ class BatchPool:
             values = self.evaluate(np.stack(list(batch.values())))  # outside the lock
             self.batches += 1
             self.calls += len(batch)
+            if self.progress is not None and self.batches % 50 == 0:
+                self.progress(self.batches, self.calls)
             with self._cv:
                 self._results.update(zip(batch.keys(), values.tolist(), strict=True))
                 self._cv.notify_all()
@@ -121,7 +128,8 @@ class BatchPool:
 def log_evidence(name: str, *, nlive: int = 64, dlogz: float = 0.5, queue_size: int = 16, seed: int = 0,
                  likelihood: Likelihood = Likelihood(0.03, SIGMA_GAIN_V3_M_S), compile: bool = True,
                  base: FlightConfig | None = None, maxcall: int | None = None,
-                 cells: CellModel | None = None) -> dict:
+                 cells: CellModel | None = None, sample: str = "rwalk", walks: int = 12,
+                 progress: Callable[[int, int], None] | None = None) -> dict:
     """Nested sampling of one variant: {"variant", "logz", "logz_err", "free", "ncall", "batches", "wall_s",
     "map": {param: value}, "cells_at_map" (6,), "logl_max", "posterior_mean": {param: value}}. cells: a
     CellModel of this variant's flight config with batch_members = queue_size (reused: no second compilation)."""
@@ -153,11 +161,12 @@ def log_evidence(name: str, *, nlive: int = 64, dlogz: float = 0.5, queue_size: 
     def prior_transform(u: np.ndarray) -> np.ndarray:
         return np.array([p.ppf(np.array([x]))[0] for p, x in zip(priors, u, strict=True)])
 
-    pool = BatchPool(evaluate)
+    pool = BatchPool(evaluate, progress)
     t0 = time.perf_counter()
+    extra = {"walks": walks} if sample == "rwalk" else {}
     sampler = dynesty.NestedSampler(pool.loglike, prior_transform, len(free), nlive=nlive, bound="multi",
-                                    sample="unif", pool=pool, queue_size=queue_size,
-                                    rstate=np.random.default_rng(seed))
+                                    sample=sample, pool=pool, queue_size=queue_size,
+                                    rstate=np.random.default_rng(seed), **extra)
     sampler.run_nested(dlogz=dlogz, print_progress=False, maxcall=maxcall)
     res = sampler.results
     weights = np.exp(res.logwt - res.logz[-1])
@@ -171,7 +180,8 @@ def log_evidence(name: str, *, nlive: int = 64, dlogz: float = 0.5, queue_size: 
     return {
         "variant": name, "thrust_max_n_at_map": float(thrust_map),
         "logz": float(res.logz[-1]), "logz_err": float(res.logzerr[-1]),
-        "free": [PARAMS_V3[k] for k in free], "fixed": fixed, "nlive": nlive, "dlogz": dlogz,
+        "free": [PARAMS_V3[k] for k in free], "fixed": fixed, "nlive": nlive, "dlogz": dlogz, "sample": sample,
+        "walks": walks if sample == "rwalk" else None,
         "ncall": int(np.sum(res.ncall)), "batches": pool.batches, "wall_s": time.perf_counter() - t0,
         "logl_max": float(res.logl[best]), "map": dict(zip(PARAMS_V3, theta_map.tolist(), strict=True)),
         "cells_at_map": cells.simulate(theta_map[None])["cells"][0].tolist(),
