@@ -110,7 +110,10 @@ def replace_from_dict(base, data: dict, *, where: str, prefix: str = ""):
         name = prefix + (short(key, 60) if not isinstance(key, str) else key if len(key) <= 60 else key[:57] + "...")
         if key not in fields:
             close = difflib.get_close_matches(str(key)[:100], list(fields), n=1)
-            hint = f" (did you mean {prefix}{close[0]}?)" if close else f"; known: {', '.join(fields)}"
+            known = ", ".join(fields)
+            if len(known) > 300:  # a long config: the first fields and the count, so the line stays readable
+                known = known[:300].rsplit(", ", 1)[0] + f", ... ({len(fields)} fields: see --help)"
+            hint = f" (did you mean {prefix}{close[0]}?)" if close else f"; known: {known}"
             raise ConfigError(f"{where}: unknown config key {name}{hint}")
         current = getattr(base, key)
         if dataclasses.is_dataclass(current):

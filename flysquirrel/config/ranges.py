@@ -46,6 +46,13 @@ RANGES: dict[str, tuple[float, float, str]] = {
     "VehicleConfig.rotor_drag_kg_rad": (0.0, 0.01, "kg/rad"),
     "VehicleConfig.battery_sag_per_kj": (0.0, 1.0, "1/kJ"),
     "VehicleConfig.propulsive_efficiency": (0.01, 1.0, ""),
+    # the prop-derived rotor and the descent model (issue 17; 4-5 inch props C_T 0.09-0.15, 4S 12.8-16.8 V)
+    "VehicleConfig.prop_thrust_coef": (0.01, 0.5, ""),
+    "VehicleConfig.prop_torque_coef": (0.001, 0.1, ""),
+    "VehicleConfig.motor_kv_rpm_per_v": (100.0, 20000.0, "rpm/V"),
+    "VehicleConfig.battery_voltage_v": (1.0, 60.0, "V"),
+    "VehicleConfig.motor_loaded_speed_ratio": (0.1, 1.0, ""),
+    "VehicleConfig.vrs_depth": (0.0, 0.99, ""),
     # -- flight.ServoConfig
     "ServoConfig.rate_limit_deg_s": (1.0, 1e5, "deg/s"),
     "ServoConfig.delay_s": (0.0, 1.0, "s"),
@@ -89,6 +96,7 @@ RANGES: dict[str, tuple[float, float, str]] = {
     "ControlConfig.yaw_gains": (1e-3, 1e4, "1/s"),
     "ControlConfig.integral_limit_rad_s": (0.0, 100.0, "rad s"),
     "ControlConfig.tuned_phase_margin_deg": (10.0, 80.0, "deg"),
+    "ControlConfig.gain_scale": (0.1, 10.0, ""),
     # -- flight.TrajectoryConfig (the CLI also checks the reference family's valid range, config/limits.py)
     "TrajectoryConfig.duration_s": (0.01, 60.0, "s"),
     "TrajectoryConfig.accel_pitch_deg": (-89.0, 0.0, "deg"),

@@ -18,6 +18,7 @@ from torch import Tensor
 
 from flysquirrel.config import INTEGRATORS, WING_LAYOUTS, FlightConfig
 from flysquirrel.errors import ConfigError
+from flysquirrel.sim.rotor import DESCENT_MODELS, INFLOW_MODELS
 
 # Rotor spin directions s_i (+1: spin vector along +z_b, i.e. CW seen from above), motors 1..4 =
 # front-left, rear-left, rear-right, front-right (SPEC §5).
@@ -88,6 +89,10 @@ class DynamicsParams:
     wings: str = "symmetric"  # 'symmetric': opening (N,), one membrane pair; 'differential': openings (N, 2)
     wing_left_centroid_b: Tensor | None = None  # (M, 3) m, LEFT membrane's centroid rel. the folded CoG (y < 0)
     wing_half_mass_ratio: float = 0.0  # m_wing / (2 m): one membrane's share of the mass (lateral CoG shift)
+    # ---- rotor inflow and descent models (issue 17, sim/rotor.py items 3-4); defaults = the model before them
+    rotor_inflow_model: str = "axial"  # 'axial' (item 1) or 'glauert' (combined edgewise inflow, item 3)
+    rotor_descent_model: str = "momentum"  # 'momentum' (climb branch continued) or 'bounded' (cap + VRS dip)
+    vrs_depth: Scalar = 0.0  # fractional thrust loss at the vortex-ring dip's peak ('bounded' only)
 
     # ---- derived once in __post_init__ (not arguments): the step reads these, never the raw fields
     physics_dt_s: float = field(init=False)
@@ -98,6 +103,7 @@ class DynamicsParams:
     climb_ratio_per_speed: float = field(init=False, repr=False)  # sqrt(2 rho A): V / v_h = V sqrt(2 rho A / f)
     inflow_sigma_ratio: Scalar = field(init=False, repr=False)  # sigma' = sigma a / (4 lambda_h), number or (N, 1)
     rotor_drag_col: Scalar = field(init=False, repr=False)
+    vrs_depth_col: Scalar = field(init=False, repr=False)  # vrs_depth as a number or (N, 1)
     rotor_inflow_on: bool = field(init=False)
     wing_cd0_on: bool = field(init=False)
     rotor_drag_on: bool = field(init=False)
@@ -131,6 +137,10 @@ class DynamicsParams:
             raise ConfigError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
         if self.substeps < 1:
             raise ConfigError(f"substeps must be >= 1, got {self.substeps}")
+        if self.rotor_inflow_model not in INFLOW_MODELS:
+            raise ConfigError(f"rotor_inflow_model must be one of {INFLOW_MODELS}, got {self.rotor_inflow_model!r}")
+        if self.rotor_descent_model not in DESCENT_MODELS:
+            raise ConfigError(f"rotor_descent_model must be one of {DESCENT_MODELS}, got {self.rotor_descent_model!r}")
         h = self.control_dt_s / self.substeps
         tau, rate = self.motor_tau_s, self.servo_rate_per_s
         times = [0.5 * j * h for j in range(2 * self.substeps + 1)]
@@ -149,7 +159,10 @@ class DynamicsParams:
             "climb_ratio_per_speed": momentum_coef,
             "inflow_sigma_ratio": _column(self.rotor_sigma_a / (4.0 * lambda_h)),
             "rotor_drag_col": _column(self.rotor_drag_kg_rad),
-            "rotor_inflow_on": not _is_zero(self.rotor_sigma_a),
+            "vrs_depth_col": _column(self.vrs_depth),
+            # the inflow term: sigma a > 0, or a descent/inflow model beyond the axial momentum one
+            "rotor_inflow_on": not _is_zero(self.rotor_sigma_a) or self.rotor_descent_model != "momentum"
+            or self.rotor_inflow_model != "axial",
             "wing_cd0_on": not _is_zero(self.wing_cd0_per_area),
             "rotor_drag_on": not _is_zero(self.rotor_drag_kg_rad),
             "battery_on": self.battery_sag_per_j > 0,
@@ -206,7 +219,8 @@ class DynamicsParams:
             motor_tau_s=v.motor_tau_s,
             body_drag_cda_m2=v.body_drag_cda_m2,
             air_density_kg_m3=aero.air_density_kg_m3,
-            cog_shift_m=-v.wing_mass_kg / v.mass_kg * v.wing_cog_shift_m,
+            # the paper's CoG retreat read as the membranes' (scaled by their mass share) or the vehicle's own
+            cog_shift_m=-(v.wing_mass_kg / v.mass_kg if v.wing_cog_reading == "membrane" else 1.0) * v.wing_cog_shift_m,
             wing_area_m2=t(table.area_m2 * aero.area_factor),
             wing_centroid_b=t(table.centroid_b_m),
             servo_delay_steps=0 if ideal_servo else round(cfg.servo.delay_s * cfg.sim.control_hz),
@@ -227,6 +241,9 @@ class DynamicsParams:
             wings=cfg.servo.wings,
             wing_left_centroid_b=t(table.left_centroid_b_m),
             wing_half_mass_ratio=0.5 * v.wing_mass_kg / v.mass_kg,
+            rotor_inflow_model=v.inflow_model,
+            rotor_descent_model=v.descent_model,
+            vrs_depth=v.vrs_depth,
         )
 
 
