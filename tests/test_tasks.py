@@ -112,3 +112,13 @@ def test_task_names_and_their_earlier_spellings():
     assert task_name("paper") == "brake" and task_name("generalist") == "family"
     with pytest.raises(ConfigError, match="brake"):
         task_name("hover")
+
+
+def test_train_config_takes_the_task_names_and_their_earlier_spellings():
+    from flysquirrel.config import TrainConfig
+
+    assert TrainConfig().task_name == "brake" and TrainConfig(task="brake").task_name == "brake"
+    assert TrainConfig(task="family").task_name == TrainConfig(task="generalist").task_name == "family"
+    assert TrainConfig(task="family").resolved_c_aux == TrainConfig(task="generalist").resolved_c_aux == 1.0
+    with pytest.raises(ConfigError, match="--task brake or --task family"):
+        TrainConfig(task="hover")
