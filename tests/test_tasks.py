@@ -91,7 +91,7 @@ def test_a_task_written_outside_the_package_flies_in_the_same_env():
     # the same flight as the paper's task (same seed, same k_L, k_D): its states are columns of the paper's
     final = info["final_obs"].reshape(2, 2, 4)
     assert torch.equal(final, paper_info["final_obs"].reshape(2, 2, STATE_DIM)[..., [0, 1, 2, 9]])
-    v_e = info["final_info"]["episode"]["v_E"]
+    v_e = info["final_info"]["flysquirrel"]["v_E"]
     assert float(v_e.min()) > 0.5 and torch.equal(reward, -v_e.abs())
 
 
