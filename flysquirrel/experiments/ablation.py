@@ -140,9 +140,15 @@ def validation_cell(folders: Sequence[Path]) -> str:
         summary = json.loads((folder / "summary.json").read_text())
         final = (summary.get("final_validation") or {}).get("val_return")  # after the loop (newer runs)
         final = summary["last"]["val_return"] if final is None else final
-        best.append(summary["last"]["best_val_return"] - base)
+        # the best over every validated snapshot, the last iterate included: summary["best"] (newer runs), the
+        # chosen policy when it is the best snapshot, else the last loop row (which misses the final validation)
+        chosen = summary.get("policy") or {}
+        top = summary.get("best") or (chosen if chosen.get("snapshot") == "best" else None)
+        if top is None:
+            top = {"val_return": summary["last"]["best_val_return"], "iteration": summary["last"]["best_iteration"]}
+        best.append(top["val_return"] - base)
         last.append(final - base)
-        at.append(int(summary["last"]["best_iteration"]))
+        at.append(int(top["iteration"]))
     if not best:
         return "—"
     fmt = (lambda v: f"{v[0]:+.3f}") if len(best) == 1 else _ms

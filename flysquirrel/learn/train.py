@@ -243,8 +243,11 @@ def _write_policies(out: Path, alg, cfg: TrainConfig, base, best: dict | None, f
         chosen = {"snapshot": "last", "iteration": cfg.iterations,
                   "val_return": final_validation["val_return"] if final_validation else None}
         save_wing_policy(last, out / "policy.pt", metrics={**meta, **chosen})
+    # the best validated snapshot over every candidate, the last iterate included (the last loop row's
+    # best_val_return / best_iteration are from before the final validation)
+    best_seen = None if best is None else {"iteration": best["iteration"], "val_return": best["val_return"]}
     summary = {"config": dataclasses.asdict(cfg), "iterations": cfg.iterations, "wall_s": wall, "last": row,
-               "final_validation": final_validation, "policy": chosen}
+               "final_validation": final_validation, "best": best_seen, "policy": chosen}
     write_json(out / "summary.json", summary)
 
 
