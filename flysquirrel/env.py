@@ -5,9 +5,12 @@ wings, a in [0, 1] (0 folded, 1 open): one command for both (action shape (1,), 
 `EnvConfig.wings = "differential"`, one per wing (left, right), action shape (2,), and the state's a_{t-1}
 one per wing (`tasks.brake.state_names`). Episodes are the reference's phases 1-4 plus the 0.5 s rest;
 the end of the reference ends the task (`terminated`); `truncated` only flags an optional shorter
-step limit (a time-out, to bootstrap). Autoreset is SAME_STEP, as gymnasium's own vector envs: the
-returned observation of a finished env is already its next episode's first one; the last one is in
-info["final_obs"] and its episode in info["final_info"], each with its mask ("_final_obs", "_final_info").
+step limit (a time-out, to bootstrap). Autoreset, `EnvConfig.autoreset` (chosen at construction, in `metadata`):
+"same-step" (default), SAME_STEP as gymnasium's own vector envs: a finished env returns its next episode's first
+observation, its last one in info["final_obs"], its episode in info["final_info"], each with its mask; "next-step",
+NEXT_STEP (gymnasium's vector observation wrappers need it): the step that ends an episode returns its last
+observation, its episode in info["flysquirrel"] (mask "_flysquirrel"); the next step resets those envs (their action
+discarded, reward 0, not done). `final_flight_state`: the state the last step ended in, before a SAME_STEP reset.
 
 The env is one template over a task (`flysquirrel.tasks`, docs/extending.md): the task gives the reference
 bank, the per-episode draw, the states and the reward terms; the env holds the per-env state (flight, k_L and
@@ -27,7 +30,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import operator
 
 import gymnasium as gym
@@ -42,7 +44,7 @@ from flysquirrel.config.task import flight_with_wings  # noqa: F401  (re-exporte
 from flysquirrel.errors import ConfigError, SimulationError
 from flysquirrel.sim.diagnostics import NONFINITE_FEEDS, nonfinite_message  # noqa: F401  (re-exported)
 from flysquirrel.sim.flight import FlightModel, FlightState, build_step_fn
-from flysquirrel.tasks.base import Task, where_fields
+from flysquirrel.tasks.base import Task, gust_wind, where_fields
 from flysquirrel.tasks.brake import (  # noqa: F401  (the paper's layout and reward, re-exported)
     GRAVITY_X,
     PREV_ACTION,
@@ -53,6 +55,8 @@ from flysquirrel.tasks.brake import (  # noqa: F401  (the paper's layout and rew
     state_bounds,
 )
 
+AUTORESET = {"same-step": AutoresetMode.SAME_STEP, "next-step": AutoresetMode.NEXT_STEP}  # EnvConfig.autoreset
+
 HISTORY = paper.HISTORY
 """The paper's default history (3 states). Read a run's own from `env.history` (its task) or the policy file."""
 
@@ -62,16 +66,9 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
-    def __init__(
-        self,
-        cfg: EnvConfig = EnvConfig(),
-        flight: FlightConfig = FlightConfig(),
-        *,
-        model: FlightModel | None = None,
-        seed: int = 0,
-        compile: bool = False,
-        task: Task | None = None,
-    ) -> None:
+    def __init__(self, cfg: EnvConfig = EnvConfig(), flight: FlightConfig = FlightConfig(), *,
+                 model: FlightModel | None = None, seed: int = 0, compile: bool = False,
+                 task: Task | None = None) -> None:
         flight = flight_with_wings(cfg, flight)
         self.cfg, self.flight = cfg, flight
         self.device = torch.device(flight.sim.device)
@@ -112,6 +109,9 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
         self.last_thrust_cmd = torch.zeros(n, 4, **kw)
         self.last_saturated = torch.zeros(n, dtype=torch.bool, device=self.device)
         self._all = torch.ones(n, dtype=torch.bool, device=self.device)
+        self.metadata = {**self.metadata, "autoreset_mode": AUTORESET[cfg.autoreset]}  # per instance
+        self._autoreset = self._reset_same_step if cfg.autoreset == "same-step" else self._reset_next_step
+        self._ended, self._any_ended, self.final_flight_state = ~self._all, False, self.fs  # NEXT_STEP's pending
 
     def __getattr__(self, name: str):
         # the task's own name of its draw (`Task.draw_name`, optional); only reached for unknown attributes
@@ -124,11 +124,12 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Tensor, dict]:
         if seed is not None:
             self._seed(seed)
+        self._ended, self._any_ended = ~self._all, False
         return self.reset_envs(self._all), {}
 
     def step(self, actions: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, dict]:
-        """1. clip the action to [0, 1]; 2. fly one control period; 3. reward terms;
-        4. terminated / truncated; 5. observation; 6. reset the finished envs (SAME_STEP)."""
+        """1. clip the action to [0, 1]; 2. fly one control period; 3. reward terms; 4. terminated / truncated;
+        5. observation; 6. autoreset (the mode chosen at construction: `_reset_same_step`, `_reset_next_step`)."""
         action = torch.as_tensor(actions, device=self.device, dtype=self.dtype).reshape(self._action_shape)
         action = action.clamp(0.0, 1.0)
         speed_before = self.fs.vehicle.vel_w[:, 0]
@@ -143,39 +144,55 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
         truncated = (self.fs.step >= self._limit) & ~end
         terms = self.task.reward_terms(speed_before, speed, step_before, ep, end, self.speed_at_b, action,
                                        self.prev_action)
-        reward = functools.reduce(operator.add, terms.values())
         self.prev_action = action
         obs = self._push_obs()
+        return self._autoreset(obs, terms, end, truncated, speed)
+
+    def _reset_same_step(self, obs: Tensor, terms: dict, end: Tensor, truncated: Tensor, speed: Tensor):
+        """SAME_STEP: the envs that end now start their next episode now; their last step is in info["final_*"]."""
         done = end | truncated
-        bad = ~torch.isfinite(obs).all(dim=-1)
-        any_done, any_bad = torch.stack((done.any(), bad.any())).tolist()  # the step's one host sync
-        if any_bad:
-            self._raise_nonfinite(bad)
+        any_done = self._sync(obs, done)
+        info: dict = {"reward_terms": terms}
+        self.final_flight_state = self.fs
+        if any_done:
+            info.update({"final_obs": obs, "_final_obs": done, "_final_info": done,
+                         "final_info": {**self._episode_info(done, speed), **self.task.final_info(self.draw)}})
+            obs = self.reset_envs(done)
+        return obs, functools.reduce(operator.add, terms.values()), end, truncated, info
+
+    def _reset_next_step(self, obs: Tensor, terms: dict, end: Tensor, truncated: Tensor, speed: Tensor):
+        """NEXT_STEP: the envs that ended at the previous step start their next episode now (the step they flew is
+        overwritten: reward 0, not done); the envs that end now return their last observation, the episode in info."""
+        if self._any_ended:
+            obs, keep = self.reset_envs(self._ended), ~self._ended
+            terms = {k: torch.where(keep, v, torch.zeros_like(v)) for k, v in terms.items()}
+            end, truncated = end & keep, truncated & keep
+        done = end | truncated
+        any_done = self._sync(obs, done)
         info: dict = {"reward_terms": terms}
         if any_done:
-            episode = {"v_B": self.speed_at_b.clone(), "v_E": speed.clone(),
-                       "decreased_velocity": self.speed_at_b - speed}
-            info.update({
-                "final_obs": obs, "_final_obs": done,
-                "final_info": {"flysquirrel": episode, "_flysquirrel": done, "flight_state": self.fs,
-                               **self.task.final_info(self.draw)},
-                "_final_info": done,
-            })
-            obs = self.reset_envs(done)
-        return obs, reward, end, truncated, info
+            final = self.task.final_info(self.draw)
+            info.update({**self._episode_info(done, speed), **final, **{f"_{k}": done for k in final}})
+        self._ended, self._any_ended, self.final_flight_state = done, any_done, self.fs
+        return obs, functools.reduce(operator.add, terms.values()), end, truncated, info
+
+    def _sync(self, obs: Tensor, done: Tensor) -> bool:
+        """The step's one host sync: whether an episode ended; a SimulationError if the state went non-finite."""
+        bad = ~torch.isfinite(obs).all(dim=-1)
+        any_done, any_bad = torch.stack((done.any(), bad.any())).tolist()
+        if any_bad:
+            raise SimulationError(nonfinite_message(self.fs, bad))
+        return any_done
+
+    def _episode_info(self, done: Tensor, speed: Tensor) -> dict:
+        """The paper's metrics of the episodes ending now (m/s), under INFO_KEY with its mask."""
+        return {"flysquirrel": {"v_B": self.speed_at_b.clone(), "v_E": speed.clone(),
+                                "decreased_velocity": self.speed_at_b - speed}, "_flysquirrel": done}
 
     def wind_at(self, step: Tensor) -> Tensor:
-        """Air velocity over the control period starting at `step`, world frame, (N, 3) m/s: the constant
-        wind plus the episode's 1-cosine braking gust, if any (evaluated at the period's start):
-        w_x(t) = A/2 (1 - cos(2 pi (t - t_B) / (t_D - t_B))) for t_B <= t <= t_D."""
-        if self.episode.gust is None:
-            return self._wind_w
-        peak, t_b, t_d = self.episode.gust
-        s = (step.to(self.dtype) * self.model.dt_s - t_b) / (t_d - t_b)
-        inside = (s >= 0.0) & (s <= 1.0)
-        gust_x = torch.where(inside, 0.5 * peak * (1.0 - torch.cos(2.0 * math.pi * s)), torch.zeros_like(s))
-        zero = torch.zeros_like(gust_x)
-        return self._wind_w + torch.stack((gust_x, zero, zero), dim=-1)
+        """Air velocity over the control period starting at `step`, world frame, (N, 3) m/s: the constant wind
+        plus the episode's 1-cosine braking gust, if any, at the period's start (`tasks.base.gust_wind`)."""
+        return gust_wind(self._wind_w, self.episode.gust, step.to(self.dtype) * self.model.dt_s)
 
     def reset_envs(self, mask: Tensor) -> Tensor:
         """Start a new episode in the envs of `mask` (N,) now; returns the observation of all envs."""
@@ -200,12 +217,14 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
         state.update({f"{name}_generator": g.get_state() for name, g in self._streams.items()})
         if self.draw is not None:
             state["draw"] = self.draw
-        return state
+        return {**state, "ended": self._ended}  # NEXT_STEP: the envs the next step resets
 
     def load_state_dict(self, state: dict) -> None:
         self.fs, self.coef_scale, self.prev_action = state["fs"], state["coef_scale"], state["prev_action"]
         self.speed_at_b, self.history_buf = state["speed_at_b"], state["history_buf"]
         self._gen.set_state(state["generator"])
+        self._ended = state.get("ended", ~self._all)  # (a state saved before NEXT_STEP: none pending)
+        self._any_ended = bool(self._ended.any())
         for name, g in self._streams.items():
             g.set_state(state[f"{name}_generator"])
         if self.draw is not None:
@@ -249,9 +268,6 @@ class FlySquirrelVecEnv(gym.vector.VectorEnv):
         self.history_buf = torch.cat((self.history_buf[:, 1:], s.unsqueeze(1)), dim=1)
         return self.history_buf.reshape(self.num_envs, -1)
 
-    def _raise_nonfinite(self, bad: Tensor) -> None:
-        raise SimulationError(nonfinite_message(self.fs, bad))
-
 
 class FlySquirrelEnv(gym.Env):
     """One drone as a plain `gymnasium.Env` (numpy in and out), over a one-env `FlySquirrelVecEnv`.
@@ -263,12 +279,9 @@ class FlySquirrelEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(
-        self, cfg: EnvConfig = EnvConfig(num_envs=1), flight: FlightConfig = FlightConfig(), *, seed: int = 0,
-        compile: bool = False,
-    ) -> None:
-        if cfg.num_envs != 1:
-            cfg = dataclasses.replace(cfg, num_envs=1)
+    def __init__(self, cfg: EnvConfig = EnvConfig(num_envs=1), flight: FlightConfig = FlightConfig(), *,
+                 seed: int = 0, compile: bool = False) -> None:
+        cfg = dataclasses.replace(cfg, num_envs=1, autoreset="same-step")  # one drone: SAME_STEP, final_obs read
         self.vec = FlySquirrelVecEnv(cfg, flight, seed=seed, compile=compile)
         self.observation_space = self.vec.single_observation_space
         self.action_space = self.vec.single_action_space
@@ -284,10 +297,4 @@ class FlySquirrelEnv(gym.Env):
         if "final_obs" in info:
             obs = info["final_obs"]  # the single-env API returns the terminal observation itself
             out_info["flysquirrel"] = {k: float(v[0]) for k, v in info["final_info"]["flysquirrel"].items()}
-        return (
-            obs[0].cpu().numpy().astype(np.float32),
-            float(reward[0]),
-            bool(term[0]),
-            bool(trunc[0]),
-            out_info,
-        )
+        return obs[0].cpu().numpy().astype(np.float32), float(reward[0]), bool(term[0]), bool(trunc[0]), out_info

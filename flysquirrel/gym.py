@@ -32,6 +32,7 @@ import os
 import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode
+from gymnasium.wrappers.vector.array_conversion import ArrayConversion
 from torch import Tensor
 
 from flysquirrel import paper
@@ -42,7 +43,7 @@ from flysquirrel.plots.env_frames import FRAME_HEIGHT, FRAME_WIDTH, SideView, Si
 from flysquirrel.sim.flight import FlightModel
 
 __all__ = ["INFO_KEY", "RENDER_MODES", "FRAME_HEIGHT", "FRAME_WIDTH", "SideViewEnv", "SideViewVecEnv",
-           "SideViewFrames", "env_config"]
+           "SideViewFrames", "env_config", "make_numpy_vec"]
 
 INFO_KEY = "flysquirrel"
 """Where the paper's metrics of a finished episode are (v_B, v_E, decreased_velocity, m/s): `info[INFO_KEY]` of the
@@ -84,6 +85,19 @@ def _as_field(default, value):
     return value
 
 
+def make_numpy_vec(num_envs: int, **kwargs) -> ArrayConversion:
+    """The batched env with numpy in and out and NEXT_STEP autoreset, for gymnasium's numpy vector wrappers:
+
+        env = RecordEpisodeStatistics(NormalizeObservation(make_numpy_vec(64)))   # gymnasium.wrappers.vector
+
+    `ArrayConversion(SideViewVecEnv(num_envs=..., autoreset="next-step"), env_xp=torch, target_xp=numpy)`; kwargs
+    as `gymnasium.make_vec`'s (cfg, flight, seed, render_mode or EnvConfig fields). The paper's metrics of an
+    episode are in info[INFO_KEY] (mask "_" + INFO_KEY) at the step that ends it; the state in
+    `env.unwrapped.final_flight_state`."""
+    env = SideViewVecEnv(num_envs=num_envs, autoreset="next-step", **kwargs)
+    return ArrayConversion(env, env_xp=torch, target_xp=np)
+
+
 def _check_render_mode(render_mode: str | None) -> None:
     if render_mode is not None and render_mode not in RENDER_MODES:
         raise ConfigError(f"render_mode {render_mode!r} is not supported; use 'rgb_array' or None "
@@ -111,8 +125,8 @@ class SideViewVecEnv(FlySquirrelVecEnv):
         _check_render_mode(render_mode)
         super().__init__(env_config(cfg, fields), flight, model=model, seed=seed, compile=compile)
         self.render_mode = render_mode
-        # one frame per control step plays in real time
-        self.metadata = {**type(self).metadata, "render_fps": flight.sim.control_hz}
+        # one frame per control step plays in real time; the instance's metadata keeps its autoreset_mode
+        self.metadata = {**self.metadata, "render_fps": flight.sim.control_hz}
         self.view = SideView(self) if render_mode is not None else None
         """The drawing (None without a render_mode)."""
 
@@ -125,8 +139,7 @@ class SideViewVecEnv(FlySquirrelVecEnv):
     def step(self, actions: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, dict]:
         out = super().step(actions)
         if self.view is not None:  # the finished envs are drawn at their last state until the next step
-            info = out[4]
-            self.view.record(info["final_info"]["flight_state"] if "final_info" in info else self.fs)
+            self.view.record(self.final_flight_state)
         return out
 
     def render(self) -> SideViewFrames | None:

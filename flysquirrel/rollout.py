@@ -265,14 +265,13 @@ def fly_episode(
         if record:
             frames[-1]["wing_cmd"] = a
             frames[-1]["saturated"] = env.last_saturated
-        fs = env.fs
+        fs = env.final_flight_state  # the state before the autoreset
         if "final_info" in info:
             final = info["final_info"]
             first = final["_flysquirrel"] & ~done
             for key in episode:
                 episode[key] = torch.where(first, final["flysquirrel"][key], episode[key])
             done = done | final["_flysquirrel"]
-            fs = final["flight_state"]  # the state before the autoreset
         if record:
             frames.append(_frame(env, fs))
         err = _pitch_error(env, fs)

@@ -129,6 +129,10 @@ class EnvConfig:
     """The action layout: 'symmetric', one command a in [0, 1] for both wings (the paper), action shape (1,);
     'differential', one per wing (left, right), action shape (2,), and the state's a_{t-1} widened to both. The
     env flies the simulator in the same layout (it sets FlightConfig.servo.wings from this field)."""
+    autoreset: Literal["same-step", "next-step"] = "same-step"
+    """gymnasium's vector autoreset mode (https://farama.org/Vector-Autoreset-Mode): 'same-step' (the paper's runs),
+    a finished env starts its next episode in the step that ends it (its last observation in info["final_obs"]);
+    'next-step', at the next step (its action ignored, reward 0): what gymnasium's vector observation wrappers need."""
     maneuvers: ManeuverConfig | None = None
     """None: the paper's task (the references of durations_s). A ManeuverConfig: every episode draws its own
     reference and disturbances from that family (per env; blocks of `coef_repeat` envs share draws as the
@@ -142,6 +146,8 @@ class EnvConfig:
         for d in self.durations_s:
             if not d > 0:
                 raise ConfigError(f"duration must be > 0 s, got {d}; use e.g. 2.0, 2.3 or 2.6")
+        if self.autoreset not in ("same-step", "next-step"):
+            raise ConfigError(f"autoreset must be 'same-step' or 'next-step', got {self.autoreset!r}")
         if self.history < 1:
             raise ConfigError(f"history must be >= 1, got {self.history}")
         if self.coef_repeat < 1 or self.num_envs % self.coef_repeat:

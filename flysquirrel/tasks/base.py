@@ -20,6 +20,7 @@ built and compiled once for every task.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -64,6 +65,20 @@ class Task(Protocol):
                      speed_at_b: Tensor, action: Tensor, prev_action: Tensor) -> dict[str, Tensor]: ...
 
     def final_info(self, draw: Any) -> dict: ...
+
+
+def gust_wind(wind_w: Tensor, gust: tuple[Tensor, Tensor, Tensor] | None, t_s: Tensor) -> Tensor:
+    """Air velocity at time t_s (N,), world frame, (N, 3) m/s: the constant wind_w (N, 3) plus the 1-cosine
+    braking gust (peak A, t_B, t_D) along x, w_x(t) = A/2 (1 - cos(2 pi (t - t_B) / (t_D - t_B))) for
+    t_B <= t <= t_D, else 0; gust None: wind_w itself."""
+    if gust is None:
+        return wind_w
+    peak, t_b, t_d = gust
+    s = (t_s - t_b) / (t_d - t_b)
+    inside = (s >= 0.0) & (s <= 1.0)
+    gust_x = torch.where(inside, 0.5 * peak * (1.0 - torch.cos(2.0 * math.pi * s)), torch.zeros_like(s))
+    zero = torch.zeros_like(gust_x)
+    return wind_w + torch.stack((gust_x, zero, zero), dim=-1)
 
 
 def where_fields(mask: Tensor, new, old):
