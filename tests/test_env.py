@@ -1,5 +1,7 @@
 """The batched task: gymnasium contract, seeding, rewards, autoreset, bad states."""
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -134,3 +136,86 @@ def test_wings_help_decelerate():
     assert res["after-b"].decreased_velocity[0] > res["folded"].decreased_velocity[0]
     assert res["after-b"].v_B[0] == pytest.approx(res["folded"].v_B[0], abs=1e-6)
     assert res["open"].v_B[0] < res["folded"].v_B[0]
+
+
+def _flown_hash(env: FlySquirrelVecEnv, steps: int) -> tuple[str, list]:
+    """sha256 over every step's obs, reward, terminated, truncated, reward terms and final obs; the ends' v_E."""
+    import hashlib
+
+    h, ends = hashlib.sha256(), []
+    for t in range(steps):
+        a = 0.5 + 0.5 * torch.sin(torch.arange(3) + 0.05 * t)
+        obs, r, te, tr, info = env.step(a)
+        for x in (obs, r, te, tr, *info["reward_terms"].values()):
+            h.update(x.contiguous().numpy().tobytes())
+        if "final_info" in info:
+            ends.append((t, info["_final_obs"].tolist(), info["final_info"]["flysquirrel"]["v_E"].tolist()))
+            h.update(info["final_obs"].numpy().tobytes())
+    return h.hexdigest(), ends
+
+
+def test_default_same_step_path_is_the_run_recorded_before_next_step_mode():
+    # recorded at 6f50fd7 (before EnvConfig.autoreset), CPU float32: 3 envs of 600, 672 and 744 steps, each reset once
+    env = FlySquirrelVecEnv(EnvConfig(num_envs=3, durations_s=(2.0, 2.3, 2.6)), seed=3)
+    env.reset(seed=3)
+    assert env.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    digest, ends = _flown_hash(env, 749)
+    assert [(t, mask) for t, mask, _ in ends] == [(599, [True, False, False]), (671, [False, True, False]),
+                                                  (743, [False, False, True])]
+    assert [v[i] for i, (_, _, v) in enumerate(ends)] == [2.321965217590332, 1.7704828977584839, 1.2706983089447021]
+    assert digest == "0304d9d1144b98a82bfe4c96d6dc19d0cc88b6f16a182e054ad7cd4ddf629d28"
+
+
+def test_next_step_autoreset_is_same_step_with_one_reset_step_inserted():
+    # 3 envs, 10-step episodes; env 1 restarted by hand after 4 steps, so it ends at step 14, envs 0 and 2 at 10
+    cfg = EnvConfig(num_envs=3, max_episode_steps=10, durations_s=(2.0,))
+    same = FlySquirrelVecEnv(cfg, seed=5)
+    nxt = FlySquirrelVecEnv(dataclasses.replace(cfg, autoreset="next-step"), seed=5)
+    assert nxt.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+    assert same.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP  # per instance
+    a = torch.tensor([0.2, 0.6, 0.9])
+    same.reset(seed=5), nxt.reset(seed=5)
+    first, second = torch.tensor([True, False, True]), torch.tensor([False, True, False])
+    for t in range(1, 11):  # steps 1..10: the same flight
+        if t == 5:
+            same.reset_envs(second), nxt.reset_envs(second)
+        o_s, r_s, te_s, tr_s, i_s = same.step(a)
+        o_n, r_n, te_n, tr_n, i_n = nxt.step(a)
+        assert torch.equal(r_s, r_n) and torch.equal(te_s, te_n) and torch.equal(tr_s, tr_n)
+    # step 10 ends envs 0 and 2: NEXT_STEP returns their last observation, no final_obs, the metrics under our key
+    assert torch.equal(tr_n, first) and "final_obs" not in i_n and "final_info" not in i_n
+    assert torch.equal(o_n, i_s["final_obs"]) and torch.equal(i_n["_flysquirrel"], first)
+    for k, v in i_s["final_info"]["flysquirrel"].items():
+        assert torch.equal(i_n["flysquirrel"][k][first], v[first])
+    after_same_reset = o_s
+    # step 11: envs 0 and 2 reset (action ignored, reward 0, not done), env 1 flies its 7th step
+    o_s, r_s, *_ = same.step(a)
+    o_n, r_n, te_n, tr_n, i_n = nxt.step(torch.tensor([0.0, 0.6, 1.0]))
+    assert torch.equal(o_n[first], after_same_reset[first]) and torch.equal(o_n[1], o_s[1])
+    assert r_n.tolist()[0] == 0.0 and r_n.tolist()[2] == 0.0 and float(r_n[1]) == float(r_s[1])
+    assert not (te_n | tr_n).any() and all(float(v[0]) == 0.0 == float(v[2]) for v in i_n["reward_terms"].values())
+    assert "flysquirrel" not in i_n
+    # from here the next-step run is the same-step one a step late in envs 0 and 2, on time in env 1
+    prev_same = o_s
+    for t in range(12, 16):
+        o_s, r_s, te_s, tr_s, i_s = same.step(a)
+        o_n, r_n, te_n, tr_n, i_n = nxt.step(a)
+        assert torch.equal(o_n[first], prev_same[first])
+        if t == 14:  # env 1's end: terminal observation now, the reset at 15
+            assert torch.equal(tr_n, second) and torch.equal(o_n[1], i_s["final_obs"][1])
+            assert torch.equal(i_n["flysquirrel"]["v_E"][1], i_s["final_info"]["flysquirrel"]["v_E"][1])
+            fresh_1 = o_s[1]
+        prev_same = o_s
+    assert torch.equal(o_n[1], fresh_1) and float(r_n[1]) == 0.0  # step 15 started env 1's next episode
+    # reset() clears what was pending: the step after it flies every env (no history of s_0 repeated)
+    for _ in range(10):
+        *_, tr_n, _ = nxt.step(a)
+    assert torch.equal(tr_n, second)  # env 1 pending (step 25)
+    nxt.reset(seed=5)
+    obs = nxt.step(a)[0].reshape(3, 3, -1)
+    assert (obs[:, 1] != obs[:, 2]).any(-1).all()  # every env flew a step
+
+
+def test_autoreset_config_is_checked():
+    with pytest.raises(ConfigError, match="autoreset"):
+        EnvConfig(num_envs=2, autoreset="same_step")
