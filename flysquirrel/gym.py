@@ -21,6 +21,7 @@ it returns `SideViewFrames`, a sequence whose frame i is drawn when read (`frame
 N = 4096); the frames describe the state at the `render()` call and refuse to be read after the next step.
 After an episode ends the frame shows its last state until the next step (SAME_STEP autoreset has already
 started the next episode; a video should end on the finished flight, not on the hover of the next one).
+`make_numpy_vec`: the vector env for gymnasium's numpy vector wrappers (NEXT_STEP autoreset, numpy in and out).
 """
 
 from __future__ import annotations
@@ -47,7 +48,8 @@ __all__ = ["INFO_KEY", "RENDER_MODES", "FRAME_HEIGHT", "FRAME_WIDTH", "SideViewE
 
 INFO_KEY = "flysquirrel"
 """Where the paper's metrics of a finished episode are (v_B, v_E, decreased_velocity, m/s): `info[INFO_KEY]` of the
-one-drone env's last step, `info["final_info"][INFO_KEY]` (mask `"_" + INFO_KEY`) of the vector env's. Not
+one-drone env's last step, `info["final_info"][INFO_KEY]` (mask `"_" + INFO_KEY`) of the vector env's (with
+`autoreset="next-step"`, `info[INFO_KEY]` of the step that ends the episode). Not
 `info["episode"]`: gymnasium's RecordEpisodeStatistics and stable-baselines3's Monitor own that key."""
 
 
@@ -105,8 +107,9 @@ def _check_render_mode(render_mode: str | None) -> None:
 
 
 class SideViewVecEnv(FlySquirrelVecEnv):
-    """`FlySquirrelVecEnv` (torch tensors, SAME_STEP autoreset) with `render_mode="rgb_array"`: the side view
-    of every env, drawn lazily (module docstring). `gymnasium.make_vec("FlySquirrel-v0")` builds it."""
+    """`FlySquirrelVecEnv` (torch tensors, `EnvConfig.autoreset`: SAME_STEP by default) with
+    `render_mode="rgb_array"`: the side view of every env, drawn lazily (module docstring).
+    `gymnasium.make_vec("FlySquirrel-v0")` builds it."""
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": list(RENDER_MODES),
                 "render_fps": paper.CONTROL_HZ}

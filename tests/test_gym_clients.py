@@ -106,3 +106,38 @@ def test_json_kwargs_are_the_config_types():
     cfg = env.vec.cfg
     assert cfg.durations_s == (2.0,) and cfg.reward.form == "sparse" and cfg.reward.action_rate == 0.1
     assert cfg.reward.speed_at_b == 5.0  # the other weights keep their defaults
+
+
+def test_the_batched_env_passes_the_vector_wrappers_with_next_step_autoreset():
+    import torch
+    from gymnasium.wrappers.vector import NormalizeObservation, RecordEpisodeStatistics
+
+    from flysquirrel.gym import make_numpy_vec
+
+    assert gym.make_vec("FlySquirrel-v0", num_envs=2, autoreset="next-step").metadata["autoreset_mode"] \
+        == gym.vector.AutoresetMode.NEXT_STEP
+    env = RecordEpisodeStatistics(NormalizeObservation(make_numpy_vec(2, durations_s=(2.0,), seed=0)))
+    obs, _ = env.reset(seed=0)
+    assert isinstance(obs, np.ndarray) and obs.shape == (2, 3 * STATE_DIM)
+    # the same flight in the default SAME_STEP torch env, for its metrics and returns
+    ref = gym.make_vec("FlySquirrel-v0", num_envs=2, durations_s=(2.0,), seed=0).unwrapped
+    ref.reset(seed=0)
+    action, ret, flown = np.array([[0.3], [0.8]], np.float32), np.zeros(2), 0
+    while flown < 10_000:
+        flown += 1
+        obs, reward, terminated, _, info = env.step(action)
+        _, ref_reward, _, _, ref_info = ref.step(torch.as_tensor(action))
+        assert isinstance(reward, np.ndarray) and np.array_equal(reward, ref_reward.numpy())
+        ret += ref_reward.numpy()
+        if "episode" in info:
+            break
+    steps = env.unwrapped.model.num_steps[0].item()
+    assert flown == steps and terminated.all() and info["_episode"].all() and info["_flysquirrel"].all()
+    assert (info["episode"]["l"] == steps).all() and np.allclose(info["episode"]["r"], ret)
+    for k, v in ref_info["final_info"][INFO_KEY].items():  # the paper's metrics kept, as numpy, bit for bit
+        assert np.array_equal(info[INFO_KEY][k], v.numpy())
+    assert (info[INFO_KEY]["v_B"] > 1.0).all() and np.isfinite(obs).all()
+    # the next step starts both envs' next episodes: reward 0, not done, the wrapper's counters restarted
+    obs, reward, terminated, truncated, info = env.step(action)
+    assert np.array_equal(reward, [0.0, 0.0]) and not (terminated | truncated).any() and "episode" not in info
+    assert env.episode_lengths.tolist() == [0, 0]
