@@ -228,6 +228,8 @@ def fly_episode(
     compile=True (its compiled step beats an eager chunk at large N) unless compile=True here, step the env
     one step per call.
     """
+    if env.cfg.autoreset != "same-step":  # (it reads SAME_STEP's info["final_info"])
+        raise ConfigError(f"fly_episode needs autoreset='same-step', got {env.cfg.autoreset!r}")
     if fast and _fast_path_applies(env, wings, record, compiled_env_ok=compile):
         before = copy.deepcopy(env.state_dict())  # (the chunk may write the state in place)
         try:

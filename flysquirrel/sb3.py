@@ -43,6 +43,8 @@ class SB3VecEnv(VecEnv):
     """A `FlySquirrelVecEnv` (or the rendering `SideViewVecEnv`) seen by stable-baselines3 (module docstring)."""
 
     def __init__(self, env: SideViewVecEnv) -> None:
+        if env.cfg.autoreset != "same-step":  # (it reads SAME_STEP's info["final_info"])
+            raise ConfigError(f"the SB3 VecEnv needs autoreset='same-step', got {env.cfg.autoreset!r}")
         self.env = env
         """The batched torch env stepped underneath."""
         super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)

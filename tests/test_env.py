@@ -219,3 +219,6 @@ def test_next_step_autoreset_is_same_step_with_one_reset_step_inserted():
 def test_autoreset_config_is_checked():
     with pytest.raises(ConfigError, match="autoreset"):
         EnvConfig(num_envs=2, autoreset="same_step")
+    env = FlySquirrelVecEnv(EnvConfig(num_envs=2, autoreset="next-step"))
+    with pytest.raises(ConfigError, match="fly_episode needs autoreset='same-step'"):  # it reads final_info
+        fly_episode(env, fixed_wings("folded", env))

@@ -47,6 +47,8 @@ class WingTaskEnv(VecEnv):
         self, env: FlySquirrelVecEnv, *, mode: str, base: TransformerVae | None = None, c_aux: float = 0.75,
         penalty_on: str = "executed",
     ) -> None:
+        if env.cfg.autoreset != "same-step":  # (it reads SAME_STEP's info["final_info"])
+            raise ConfigError(f"the PPO task needs autoreset='same-step', got {env.cfg.autoreset!r}")
         if mode == "residual" and base is None:
             raise ValueError("residual mode needs a base policy")
         if penalty_on not in ("executed", "mean"):
