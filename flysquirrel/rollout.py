@@ -228,6 +228,8 @@ def fly_episode(
     compile=True (its compiled step beats an eager chunk at large N) unless compile=True here, step the env
     one step per call.
     """
+    if env.cfg.autoreset != "same-step":  # (it reads SAME_STEP's info["final_info"])
+        raise ConfigError(f"fly_episode needs autoreset='same-step', got {env.cfg.autoreset!r}")
     if fast and _fast_path_applies(env, wings, record, compiled_env_ok=compile):
         before = copy.deepcopy(env.state_dict())  # (the chunk may write the state in place)
         try:
@@ -265,14 +267,13 @@ def fly_episode(
         if record:
             frames[-1]["wing_cmd"] = a
             frames[-1]["saturated"] = env.last_saturated
-        fs = env.fs
+        fs = env.final_flight_state  # the state before the autoreset
         if "final_info" in info:
             final = info["final_info"]
             first = final["_flysquirrel"] & ~done
             for key in episode:
                 episode[key] = torch.where(first, final["flysquirrel"][key], episode[key])
             done = done | final["_flysquirrel"]
-            fs = final["flight_state"]  # the state before the autoreset
         if record:
             frames.append(_frame(env, fs))
         err = _pitch_error(env, fs)
