@@ -51,6 +51,9 @@ def bench_sim(*, num_envs: Sequence[int], substeps: Sequence[int], modes: Sequen
     call from the least-squares line call_us = overhead_us + K x per-step cost through those rows."""
     if threads < 1 or seconds <= 0 or min(steps_per_call, default=0) < 1:
         raise ConfigError("--threads and --steps-per-call must be >= 1 and --seconds > 0")
+    if task == "family" and max(steps_per_call) > 1:
+        raise ConfigError("--task family flies one step per call (the K-step chunk has no per-env vehicle "
+                          "parameters yet); drop --steps-per-call or use --task brake")
     env = {**os.environ, **(MALLOC_TUNING if malloc_tuning else {})}
     rows = []
     for mode in modes:
