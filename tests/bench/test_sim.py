@@ -30,8 +30,5 @@ def test_steps_per_call_must_be_positive():
 
 def test_family_refuses_steps_per_call_above_one():
     # the K-step chunk flies the model's own vehicle: the family's per-env vehicle keeps one step per call
-    from flysquirrel.bench.sim import bench_sim
-    from flysquirrel.errors import ConfigError
-
     with pytest.raises(ConfigError, match="--task family flies one step per call"):
         bench_sim(num_envs=(1,), substeps=(1,), modes=("eager",), seconds=0.1, steps_per_call=(1, 4), task="family")
