@@ -32,8 +32,7 @@ import os
 
 import numpy as np
 import torch
-from gymnasium.vector import AutoresetMode
-from gymnasium.wrappers.vector.array_conversion import ArrayConversion
+from gymnasium.vector import AutoresetMode, VectorWrapper
 from torch import Tensor
 
 from flysquirrel import paper
@@ -87,7 +86,7 @@ def _as_field(default, value):
     return value
 
 
-def make_numpy_vec(num_envs: int, **kwargs) -> ArrayConversion:
+def make_numpy_vec(num_envs: int, **kwargs) -> VectorWrapper:
     """The batched env with numpy in and out and NEXT_STEP autoreset, for gymnasium's numpy vector wrappers:
 
         env = RecordEpisodeStatistics(NormalizeObservation(make_numpy_vec(64)))   # gymnasium.wrappers.vector
@@ -97,6 +96,8 @@ def make_numpy_vec(num_envs: int, **kwargs) -> ArrayConversion:
     episode are in info[INFO_KEY] (mask "_" + INFO_KEY) at the step that ends it; the state in
     `env.unwrapped.final_flight_state`."""
     env = SideViewVecEnv(num_envs=num_envs, autoreset="next-step", **kwargs)
+    from gymnasium.wrappers.vector.array_conversion import ArrayConversion  # needs array-api-compat
+
     return ArrayConversion(env, env_xp=torch, target_xp=np)
 
 
