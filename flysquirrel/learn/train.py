@@ -41,14 +41,11 @@ from flysquirrel.learn.ppo import WingPPO
 from flysquirrel.learn.task import WingTaskEnv
 from flysquirrel.learn.vae import atomic_save, frozen, load_base_policy, read_torch_file
 from flysquirrel.rollout import fly_episode, policy_wings
-from flysquirrel.runfolder import prepare
 from flysquirrel.sim.control import ControllerState
 from flysquirrel.sim.dynamics import VehicleState
 from flysquirrel.sim.flight import FlightState
 from flysquirrel.tasks.family import ManeuverDraw
 
-VALIDATION_SEED_OFFSET = seeds.VALIDATION
-"""The validation draws are seeded by seed + this (config/seeds.py): disjoint from training and the test draws."""
 RUN_FILES = ("checkpoint.pt", "policy.pt", "metrics.csv", "summary.json", "config.json", "tb")
 
 
@@ -286,9 +283,9 @@ def validate(policy: WingPolicy, cfg: TrainConfig, flight: FlightConfig) -> dict
     action-rate term), v_B, v_B - v_E, the wing before B."""
     env = FlySquirrelVecEnv(
         task_env_config(cfg, cfg.eval_episodes, max_episode_steps=False), flight,
-        seed=cfg.seed + VALIDATION_SEED_OFFSET,
+        seed=cfg.seed + seeds.VALIDATION,
     )
-    m, _ = fly_episode(env, policy_wings(policy, env), seed=cfg.seed + VALIDATION_SEED_OFFSET, record=False)
+    m, _ = fly_episode(env, policy_wings(policy, env), seed=cfg.seed + seeds.VALIDATION, record=False)
     w = env.cfg.reward
     speed_term = w.speed_at_b * float(np.mean(m.v_B))
     decrease_term = w.speed_decrease * float(np.mean(m.decreased_velocity))
@@ -363,13 +360,6 @@ def _load_checkpoint(path: Path, cfg: TrainConfig) -> dict:
             "resume with the same flags or use a new --out"
         )
     return ckpt
-
-
-def prepare_run_folder(out: Path, *, resume: bool, force: bool) -> Path:
-    """Refuse to overwrite an earlier run in `out` unless `force` (then its files go); `resume` keeps it
-    (`runfolder.prepare`, the helper of every stage; `runfolder.run_folder` also locks the folder)."""
-    prepare(out, resume=resume, force=force, holds=RUN_FILES)
-    return Path(out)
 
 
 def _iteration_row(it: int, env, alg, losses: dict, *, collect_s: float, update_s: float, prev: dict) -> dict:
